@@ -1,0 +1,29 @@
+# `make test` and `make demo` set everything up on a fresh machine: they create .venv with Python 3.12 when it is
+# missing (lerobot 0.6.1 needs >= 3.12) and install this package with its test extra into it.
+# The first python3.12 that really runs (pyenv's shim exits non-zero when 3.12 is not its global version).
+PYTHON312 ?= $(firstword $(shell for p in python3.12 $$HOME/.pyenv/versions/3.12*/bin/python3.12; do \
+	"$$p" -c 'import sys; assert sys.version_info[:2] == (3, 12)' 2>/dev/null && echo "$$p"; done))
+VENV := .venv
+PY := $(VENV)/bin/python
+PIP_FLAGS := --timeout 20 --retries 10
+STAMP := $(VENV)/.installed
+
+.PHONY: install test demo clean
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || { test -n "$(PYTHON312)" || { echo "error: python3.12 not found (lerobot 0.6.1 needs Python >= 3.12)"; exit 1; }; \
+	  echo "creating $(VENV) with $(PYTHON312)"; "$(PYTHON312)" -m venv $(VENV); }
+	$(PY) -m pip install $(PIP_FLAGS) -q --upgrade pip
+	$(PY) -m pip install $(PIP_FLAGS) -e '.[test]'
+	@touch $(STAMP)
+
+install: $(STAMP)
+
+test: $(STAMP)
+	HF_HUB_OFFLINE=1 $(PY) -m pytest -q tests
+
+demo: $(STAMP)
+	HF_HUB_OFFLINE=1 $(PY) -m lerobot_slotwm.demo
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,1 @@
+"""Getting Language-Table data into LeRobotDataset v3: RLDS conversion and oracle collection."""

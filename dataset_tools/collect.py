@@ -1,0 +1,138 @@
+"""`collect`: scripted-oracle demonstrations in our PyBullet simulator -> LeRobotDataset v3.
+
+Attempt number i runs with seed `--seed + i`, in one of `--workers` simulator processes; attempts come
+back in order, so the dataset does not depend on the number of workers. Every frame carries its
+episode's seed (`episode_seed`): `rollout.run_oracle_episode(env, ScriptedOracle(env), seed)` replays it.
+Runs with different `--seed` values share episodes unless the seeds are further apart than the number
+of attempts.
+"""
+
+import argparse
+import logging
+from contextlib import closing
+
+from tqdm import tqdm
+
+from .arguments import add_output_arguments, add_recording_arguments, output_target
+from .features import language_table_features
+from .parallel import ordered_map
+from .rollout import init_simulator, run_attempt
+from .writer import OutputTarget, ResumableDatasetWriter
+
+DEFAULT_IMAGE_SIZE = (180, 320)  # what the simulator's camera renders natively
+MAX_STEPS = 200  # the evaluation's episode cap
+ATTEMPTS_PER_EPISODE = 10  # give up after this many attempts per requested episode
+
+
+def check_task_and_blocks(task: str, blocks: str) -> None:
+    from lerobot_slotwm.sim.blocks import BLOCK_SETS
+    from lerobot_slotwm.sim.tasks import FAMILIES
+
+    if task not in FAMILIES:
+        raise ValueError(f"--task {task!r} is not a task family; valid: {', '.join(FAMILIES)}.")
+    if blocks not in BLOCK_SETS:
+        raise ValueError(f"--blocks {blocks!r} is not a block set; valid: {', '.join(BLOCK_SETS)}.")
+
+
+def collect(
+    target: OutputTarget,
+    task: str = "block2block",
+    blocks: str = "4",
+    episodes: int = 100,
+    seed: int = 0,
+    image_size: tuple[int, int] = DEFAULT_IMAGE_SIZE,
+    workers: int = 1,
+    keep_failures: bool = False,
+    use_videos: bool = True,
+    resume: bool = False,
+    checkpoint_every: int = 100,
+    max_steps: int = MAX_STEPS,
+) -> dict[str, int]:
+    """Record `episodes` oracle demos (successful ones only unless `keep_failures`).
+
+    Returns {"episodes": written, "attempts": simulated}. Stops with a warning, keeping what it has,
+    after ATTEMPTS_PER_EPISODE * `episodes` attempts.
+    """
+    check_task_and_blocks(task, blocks)
+    if episodes < 1 or max_steps < 1 or min(image_size) < 1 or seed < 0:
+        raise ValueError("--episodes, --max-steps and --image-size must be positive and --seed >= 0.")
+    settings = {
+        "command": "collect",
+        "task": task,
+        "blocks": blocks,
+        "seed": seed,
+        "image_size": list(image_size),
+        "use_videos": use_videos,
+        "keep_failures": keep_failures,
+        "max_steps": max_steps,
+    }
+    features = language_table_features(*image_size, use_videos=use_videos, with_episode_seed=True)
+    max_attempts = ATTEMPTS_PER_EPISODE * episodes
+    with ResumableDatasetWriter(
+        {"train": target}, features, use_videos, settings, resume, checkpoint_every
+    ) as writer:
+        kept = writer.episode_counts["train"]
+        attempts = writer.cursor
+        progress = tqdm(total=episodes, initial=kept, unit="episode", desc=f"collect {task}")
+        rollouts = ordered_map(
+            run_attempt,
+            (seed + i for i in range(attempts, max_attempts)),
+            workers,
+            initializer=init_simulator,
+            initargs=(task, blocks, tuple(image_size), max_steps),
+        )
+        with closing(rollouts), progress:
+            for episode in rollouts if kept < episodes else ():
+                attempts += 1
+                if episode.success or keep_failures:
+                    writer.add_episode("train", episode.frames())
+                    kept += 1
+                    progress.update(1)
+                writer.advance(attempts)
+                progress.set_postfix(attempts=attempts)
+                if kept >= episodes:
+                    break
+    if kept < episodes:
+        logging.warning("Only %d of %d episodes succeeded in %d attempts.", kept, episodes, attempts)
+    return {"episodes": kept, "attempts": attempts}
+
+
+def register(subcommands: argparse._SubParsersAction) -> None:
+    parser = subcommands.add_parser(
+        "collect",
+        help="Scripted-oracle demos in the simulator -> LeRobotDataset v3.",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--task", default="block2block", help="Task family (default: block2block).")
+    parser.add_argument("--blocks", default="4", help="Block set: 4, 4-unseen or 8 (default: 4).")
+    parser.add_argument("--episodes", type=int, default=100, help="Episodes to write (default: 100).")
+    parser.add_argument("--seed", type=int, default=0, help="Seed of the first attempt (default: 0).")
+    parser.add_argument(
+        "--max-steps", type=int, default=MAX_STEPS, help=f"Step cap per episode (default: {MAX_STEPS})."
+    )
+    parser.add_argument(
+        "--keep-failures", action="store_true", help="Also keep episodes the oracle did not finish."
+    )
+    add_output_arguments(parser)
+    add_recording_arguments(parser, default_image_size=list(DEFAULT_IMAGE_SIZE), default_workers=1)
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> None:
+    target = output_target(args)
+    summary = collect(
+        target,
+        task=args.task,
+        blocks=args.blocks,
+        episodes=args.episodes,
+        seed=args.seed,
+        image_size=tuple(args.image_size),
+        workers=args.workers,
+        keep_failures=args.keep_failures,
+        use_videos=args.storage == "video",
+        resume=args.resume,
+        checkpoint_every=args.checkpoint_every,
+        max_steps=args.max_steps,
+    )
+    print(f"Wrote {summary['episodes']} episodes ({summary['attempts']} attempts) to {target.root}")

@@ -1,0 +1,155 @@
+"""`convert`: a Language-Table TFDS/RLDS folder -> LeRobotDataset v3, without TensorFlow.
+
+The main process reads and checksums the TFRecords and writes the dataset; `workers` processes parse the
+Examples and decode the JPEGs, the expensive part, a few episodes ahead of the writer.
+"""
+
+import argparse
+import logging
+from contextlib import closing
+from pathlib import Path
+
+from tqdm import tqdm
+
+from .arguments import add_output_arguments, add_recording_arguments, output_target
+from .decode import decode_record, init_decoder
+from .features import language_table_features
+from .parallel import ordered_map
+from .rlds import RLDSFormatError, iter_split_records, open_source
+from .writer import OutputTarget, ResumableDatasetWriter
+
+TRAIN, VALIDATION = "train", "validation"
+
+
+def validation_target(target: OutputTarget) -> OutputTarget:
+    """The held-out split is a sibling dataset, as LeRobot's own `split_dataset` makes one per split."""
+    return OutputTarget(
+        f"{target.repo_id}_{VALIDATION}", target.root.with_name(f"{target.root.name}_{VALIDATION}")
+    )
+
+
+def convert(
+    source: Path,
+    target: OutputTarget,
+    split: str = "train",
+    image_size: tuple[int, int] | None = None,
+    use_videos: bool = True,
+    min_length: int = 0,
+    max_episodes: int | None = None,
+    validation_episodes: int = 0,
+    workers: int = 1,
+    resume: bool = False,
+    checkpoint_every: int = 100,
+) -> dict[str, int]:
+    """Convert one split of a Language-Table TFDS folder; returns the number of episodes per output.
+
+    Episodes are kept in the source's shard order (TFDS shuffles episodes when it writes shards). With
+    `validation_episodes` N, the first N kept episodes go to a sibling `<root>_validation` dataset and
+    the rest to `target`, so the split is deterministic and can be streamed; `max_episodes` caps both
+    together (the paper: --min-length 50 --max-episodes 8000 --validation-episodes 1000). `min_length`
+    counts the frames kept, the terminal step excluded.
+    """
+    source_info = open_source(source)  # checks dataset_info.json and features.json before anything is written
+    if split not in source_info.splits:
+        raise RLDSFormatError(
+            f"--split {split!r} is not in {source_info.folder}; valid splits: {', '.join(source_info.splits)}."
+        )
+    if min_length < 0 or validation_episodes < 0 or (max_episodes is not None and max_episodes < 1):
+        raise ValueError("--min-length and --validation-episodes must be >= 0 and --max-episodes >= 1.")
+    if max_episodes is not None and validation_episodes >= max_episodes:
+        raise ValueError(
+            f"--validation-episodes ({validation_episodes}) must be smaller than --max-episodes ({max_episodes})."
+        )
+    declared_hw = (source_info.image_height, source_info.image_width)
+    output_hw = tuple(image_size) if image_size else declared_hw
+    if min(output_hw) < 1:
+        raise ValueError(f"--image-size must be two positive integers (height width), got {list(output_hw)}.")
+
+    outputs = {TRAIN: target}
+    if validation_episodes:
+        outputs[VALIDATION] = validation_target(target)
+    settings = {
+        "command": "convert",
+        "source": str(source_info.folder.resolve()),
+        "split": split,
+        "image_size": list(output_hw),
+        "use_videos": use_videos,
+        "min_length": min_length,
+        "validation_episodes": validation_episodes,
+    }
+    split_info = source_info.splits[split]
+    features = language_table_features(*output_hw, use_videos=use_videos)
+    with ResumableDatasetWriter(outputs, features, use_videos, settings, resume, checkpoint_every) as writer:
+        kept = sum(writer.episode_counts.values())
+        cursor = writer.cursor
+        progress = tqdm(
+            total=split_info.num_episodes, initial=cursor, unit="episode", desc=f"convert {split}"
+        )
+        decoded_episodes = ordered_map(
+            decode_record,
+            iter_split_records(split_info, skip=cursor),
+            workers,
+            initializer=init_decoder,
+            initargs=(source_info.instruction_length, declared_hw, output_hw, min_length),
+        )
+        with closing(decoded_episodes), progress:
+            for episode in decoded_episodes if max_episodes is None or kept < max_episodes else ():
+                cursor += 1
+                if episode is not None:
+                    writer.add_episode(VALIDATION if kept < validation_episodes else TRAIN, episode.frames())
+                    kept += 1
+                writer.advance(cursor)
+                progress.update(1)
+                progress.set_postfix(kept=kept)
+                if max_episodes is not None and kept >= max_episodes:
+                    break
+    logging.info("Converted %s: %s episodes written.", source_info.folder, writer.episode_counts)
+    return dict(writer.episode_counts)
+
+
+def register(subcommands: argparse._SubParsersAction) -> None:
+    parser = subcommands.add_parser(
+        "convert",
+        help="Google's Language-Table TFDS/RLDS folder -> LeRobotDataset v3.",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "source", type=Path, help="TFDS dataset folder (<name>/<version>/ with dataset_info.json)."
+    )
+    parser.add_argument("--split", default="train", help="TFDS split to read (default: train).")
+    parser.add_argument(
+        "--min-length", type=int, default=0, help="Drop episodes with fewer frames (the paper: 50)."
+    )
+    parser.add_argument(
+        "--max-episodes", type=int, default=None, help="Stop after this many kept episodes in all."
+    )
+    parser.add_argument(
+        "--validation-episodes",
+        type=int,
+        default=0,
+        help="Put the first N kept episodes in a sibling dataset <repo-id>_validation at <root>_validation.",
+    )
+    add_output_arguments(parser)
+    add_recording_arguments(parser, default_image_size=None, default_workers=1)
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> None:
+    target = output_target(args)
+    counts = convert(
+        args.source,
+        target,
+        split=args.split,
+        image_size=args.image_size,
+        use_videos=args.storage == "video",
+        min_length=args.min_length,
+        max_episodes=args.max_episodes,
+        validation_episodes=args.validation_episodes,
+        workers=args.workers,
+        resume=args.resume,
+        checkpoint_every=args.checkpoint_every,
+    )
+    print(f"Wrote {counts[TRAIN]} episodes to {target.root}")
+    if VALIDATION in counts:
+        print(f"Wrote {counts[VALIDATION]} episodes to {validation_target(target).root}")

@@ -1,0 +1,36 @@
+"""The LeRobot features of a Language-Table dataset, shared by `convert` and `collect`.
+
+Both commands write the same keys so that a policy trained on Google's recordings and one trained on
+our simulator's oracle demos see identical inputs.
+"""
+
+FPS = 10
+ROBOT_TYPE = "xarm6"
+
+IMAGE_KEY = "observation.images.rgb"
+STATE_KEY = "observation.state"
+ACTION_KEY = "action"
+# A per-frame column rather than a side file: LeRobot's own tools (split, merge, delete episodes) carry
+# per-frame columns along, so an episode's seed stays attached to it whatever is done to the dataset.
+EPISODE_SEED_KEY = "episode_seed"
+
+STATE_NAMES = ["effector_x", "effector_y", "effector_target_x", "effector_target_y"]
+ACTION_NAMES = ["delta_x", "delta_y"]
+
+
+def language_table_features(
+    image_height: int, image_width: int, use_videos: bool, with_episode_seed: bool = False
+) -> dict:
+    """Features dict for `LeRobotDataset.create`: camera image, 4-d state, 2-d delta action."""
+    features = {
+        IMAGE_KEY: {
+            "dtype": "video" if use_videos else "image",
+            "shape": (image_height, image_width, 3),
+            "names": ["height", "width", "channels"],
+        },
+        STATE_KEY: {"dtype": "float32", "shape": (4,), "names": STATE_NAMES},
+        ACTION_KEY: {"dtype": "float32", "shape": (2,), "names": ACTION_NAMES},
+    }
+    if with_episode_seed:
+        features[EPISODE_SEED_KEY] = {"dtype": "int64", "shape": (1,), "names": None}
+    return features

@@ -1,0 +1,83 @@
+"""The worker side of `collect`: one seeded scripted-oracle rollout in our simulator.
+
+Kept free of LeRobot and torch so that simulator worker processes start quickly.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .features import ACTION_KEY, EPISODE_SEED_KEY, IMAGE_KEY, STATE_KEY
+
+
+@dataclass
+class OracleEpisode:
+    """One oracle rollout: the frames before every step (the final observation has no action)."""
+
+    seed: int
+    success: bool
+    instruction: str
+    images: np.ndarray  # (T, H, W, 3) uint8
+    states: np.ndarray  # (T, 4) float32: effector xy, effector target xy
+    actions: np.ndarray  # (T, 2) float32
+
+    def frames(self) -> list[dict]:
+        seed = np.array([self.seed], dtype=np.int64)
+        return [
+            {
+                IMAGE_KEY: self.images[t],
+                STATE_KEY: self.states[t],
+                ACTION_KEY: self.actions[t],
+                EPISODE_SEED_KEY: seed,
+                "task": self.instruction,
+            }
+            for t in range(len(self.actions))
+        ]
+
+
+def run_oracle_episode(env, oracle, seed: int) -> OracleEpisode:
+    """Reset `env` with `seed` and let the oracle push until success or the step cap."""
+    observation, info = env.reset(seed=seed)
+    oracle.reset()
+    instruction = env.task_description
+    images, states, actions = [], [], []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        action = np.asarray(oracle.act(), dtype=np.float32)
+        images.append(np.array(observation["rgb"], dtype=np.uint8))
+        states.append(
+            np.concatenate([observation["effector_translation"], observation["effector_target_translation"]])
+        )
+        actions.append(action)
+        observation, _, terminated, truncated, info = env.step(action)
+    return OracleEpisode(
+        seed=seed,
+        success=bool(info["is_success"]),
+        instruction=instruction,
+        images=np.stack(images),
+        states=np.stack(states).astype(np.float32),
+        actions=np.stack(actions),
+    )
+
+
+# One simulator per worker process, built once by `init_simulator`.
+_simulator: dict = {}
+
+
+def init_simulator(task: str, blocks: str, image_size: tuple[int, int], max_steps: int) -> None:
+    # Imported here so that `slotwm-data convert` does not need PyBullet.
+    from lerobot_slotwm.sim.env import LanguageTableEnv
+    from lerobot_slotwm.sim.oracle import ScriptedOracle
+
+    env = LanguageTableEnv(
+        task=task,
+        blocks=blocks,
+        render_height=image_size[0],
+        render_width=image_size[1],
+        max_episode_steps=max_steps,
+    )
+    _simulator.update(env=env, oracle=ScriptedOracle(env))
+
+
+def run_attempt(seed: int) -> OracleEpisode:
+    return run_oracle_episode(_simulator["env"], _simulator["oracle"], seed)

@@ -1,0 +1,133 @@
+"""LSlotFormer: the paper's language-guided world model in slot space.
+
+SlotFormer (Wu et al. 2023) predicts the next frame's slots from the slots of the last T frames
+with a transformer over all T*K slot tokens. The paper adds the instruction: its sentence
+embedding (frozen T5-base, 768-d) is projected and given to a cross-attention in every layer, so
+the predicted future follows the instruction instead of the scene's natural flow.
+
+Two choices keep the model equivariant to the order of the slots (slots have no fixed order):
+positions are encoded over time only, the same for every slot of a frame, and attention is full
+(not causal). Positions are numbered backwards, newest frame = 0, as in SlotFormer.
+"""
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+
+@dataclass
+class WorldModelConfig:
+    """Sizes of LSlotFormer. The defaults are the paper's (SlotFormer's sizes for the rest)."""
+
+    # Past frames of slots the model sees (T).
+    history: int = 6
+    # Frames rolled out during training and at inference (L).
+    rollout: int = 10
+    d_model: int = 256
+    num_layers: int = 8
+    num_heads: int = 8
+    ff_dim: int = 1024
+    dropout: float = 0.0
+
+    def __post_init__(self):
+        for name in ("history", "rollout", "d_model", "num_layers", "num_heads", "ff_dim"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"WorldModelConfig.{name} must be at least 1, got {getattr(self, name)}")
+        if self.d_model % self.num_heads != 0:
+            raise ValueError(
+                f"WorldModelConfig.d_model={self.d_model} must be divisible by num_heads={self.num_heads}"
+            )
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"WorldModelConfig.dropout must be in [0, 1), got {self.dropout}")
+
+
+def temporal_position_encoding(num_frames: int, dim: int, device=None) -> Tensor:
+    """(num_frames, dim) sinusoidal encodings; the LAST frame gets position 0, the first num_frames-1."""
+    positions = torch.arange(num_frames - 1, -1, -1, device=device, dtype=torch.float32)[:, None]
+    frequencies = torch.exp(torch.arange(0, dim, 2, device=device, dtype=torch.float32) * (-math.log(10000.0) / dim))
+    encoding = torch.zeros(num_frames, dim, device=device)
+    encoding[:, 0::2] = torch.sin(positions * frequencies)
+    encoding[:, 1::2] = torch.cos(positions * frequencies[: dim // 2])
+    return encoding
+
+
+def slot_loss(predicted: Tensor, target: Tensor) -> Tensor:
+    """The paper's L_slot: squared L2 distance per slot, averaged over frames, slots and batch."""
+    return (predicted - target).pow(2).sum(dim=-1).mean()
+
+
+class LSlotFormer(nn.Module):
+    """Slots of the last T frames + an instruction embedding -> the next frame's slots."""
+
+    def __init__(self, config: WorldModelConfig, slot_dim: int, text_dim: int):
+        super().__init__()
+        self.config = config
+        self.slot_dim = slot_dim
+        self.text_dim = text_dim
+        self.slot_in = nn.Linear(slot_dim, config.d_model)
+        self.text_in = nn.Linear(text_dim, config.d_model)
+        layer = nn.TransformerDecoderLayer(
+            config.d_model,
+            config.num_heads,
+            config.ff_dim,
+            dropout=config.dropout,
+            activation="gelu",
+            batch_first=True,
+            norm_first=True,
+        )
+        self.transformer = nn.TransformerDecoder(layer, config.num_layers, norm=nn.LayerNorm(config.d_model))
+        self.slot_out = nn.Linear(config.d_model, slot_dim)
+
+    def forward(self, history: Tensor, text: Tensor) -> Tensor:
+        """history (B, T, K, D), text (B, Dt) -> next slots (B, K, D)."""
+        self._check_inputs(history, text)
+        batch_size, num_frames, num_slots, _ = history.shape
+        positions = temporal_position_encoding(num_frames, self.config.d_model, device=history.device)
+        tokens = self.slot_in(history) + positions[None, :, None, :].to(history.dtype)
+        tokens = tokens.reshape(batch_size, num_frames * num_slots, self.config.d_model)
+        context = self.text_in(text)[:, None, :]
+        output = self.transformer(tokens, context)
+        return self.slot_out(output[:, -num_slots:])
+
+    def rollout(self, history: Tensor, text: Tensor, steps: int | None = None) -> Tensor:
+        """Predict `steps` (default config.rollout) frames -> (B, steps, K, D).
+
+        Each prediction is appended to the window and the oldest frame dropped, so the model runs
+        on its own predictions, as at inference (SlotFormer found teacher forcing much worse).
+        """
+        steps = self.config.rollout if steps is None else steps
+        if steps < 1:
+            raise ValueError(f"LSlotFormer.rollout needs steps >= 1, got {steps}")
+        window = history
+        predictions = []
+        for _ in range(steps):
+            next_slots = self(window, text)
+            predictions.append(next_slots)
+            window = torch.cat([window[:, 1:], next_slots[:, None]], dim=1)
+        return torch.stack(predictions, dim=1)
+
+    def loss(self, history: Tensor, text: Tensor, future: Tensor) -> Tensor:
+        """L_slot of a rollout over the L frames of `future` (B, L, K, D), the real frames' slots."""
+        if future.ndim != 4 or future.shape[0] != history.shape[0] or future.shape[2:] != history.shape[2:]:
+            raise ValueError(
+                f"LSlotFormer.loss expects future as (B, L, K, D) matching history {tuple(history.shape)} "
+                f"in B, K and D, got {tuple(future.shape)}"
+            )
+        return slot_loss(self.rollout(history, text, future.shape[1]), future)
+
+    def _check_inputs(self, history: Tensor, text: Tensor):
+        if history.ndim != 4 or history.shape[-1] != self.slot_dim:
+            raise ValueError(
+                f"LSlotFormer expects history as (B, T, K, D={self.slot_dim}), got shape {tuple(history.shape)}"
+            )
+        if history.shape[1] != self.config.history:
+            raise ValueError(
+                f"LSlotFormer was built for a history of {self.config.history} frames "
+                f"(WorldModelConfig.history), got {history.shape[1]}"
+            )
+        if text.ndim != 2 or text.shape != (history.shape[0], self.text_dim):
+            raise ValueError(
+                f"LSlotFormer expects text as (B={history.shape[0]}, Dt={self.text_dim}), got shape {tuple(text.shape)}"
+            )

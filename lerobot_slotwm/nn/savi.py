@@ -1,0 +1,375 @@
+"""SAVi: Slot Attention for Video (Kipf et al. 2022), the slot encoder of the paper.
+
+Each camera frame is turned into K slot vectors, one per object (4 blocks, the arm and the
+background in Language-Table). The slots of frame t start from a prediction made from the slots
+of frame t-1, which is what keeps a slot bound to the same object over time. The model is trained
+alone, first, by reconstructing every frame from its slots (no boxes, no optical flow).
+
+Structure and sizes follow the paper's appendix and SlotFormer's SAVi, on which the paper builds:
+
+    frame -> CNN (+ soft position embedding) -> LayerNorm -> MLP -> features (N pixels x 128)
+    slots_{t-1} -> predictor (transformer over slots, LSTM cell) -> prior slots for frame t
+    prior slots, features -> slot attention (2 iterations) -> slots_t
+    slots_t -> spatial broadcast decoder, shared over slots -> RGB + mask per slot -> image
+
+Images are (B, 3, H, W) floats in [-1, 1].
+"""
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor, nn
+
+DECODER_KINDS = ("broadcast",)
+
+
+@dataclass
+class SAViConfig:
+    """Sizes of SAVi. The defaults are the paper's (64 x 64 frames, 6 slots of 128)."""
+
+    num_slots: int = 6
+    slot_dim: int = 128
+    # Square frames of this many pixels. The paper's table is for 128; 64 is what it trains at.
+    image_size: int = 64
+    encoder_channels: int = 64
+    encoder_kernel_size: int = 5
+    # One stride per 5x5 conv of the encoder. None applies the paper's rule: stride 2 in the
+    # first conv at 128 px and above, all 1 below. (2, 1, 1, 1) at 64 px is 4x cheaper.
+    encoder_strides: tuple[int, ...] | None = None
+    # Width of the per-pixel MLP after the CNN, which is also the slot attention input width.
+    encoder_mlp_dim: int = 128
+    num_iterations: int = 2
+    # Hidden width of the residual MLP that follows the GRU in slot attention.
+    slot_mlp_dim: int = 256
+    # Hidden width of the MLP that turns the learnable initial latents into the first slots.
+    init_mlp_dim: int = 256
+    predictor_num_layers: int = 2
+    predictor_num_heads: int = 4
+    predictor_ff_dim: int = 512
+    predictor_lstm: bool = True
+    predictor_lstm_dim: int = 256
+    decoder_kind: str = "broadcast"
+    # Side of the grid each slot is broadcast to. None applies the paper's rule: image_size / 8.
+    decoder_broadcast_size: int | None = None
+    decoder_channels: int = 64
+    decoder_kernel_size: int = 5
+    # Frames per training clip (the predictor's LSTM state is reset at each clip start).
+    clip_len: int = 6
+
+    def __post_init__(self):
+        if self.decoder_kind not in DECODER_KINDS:
+            raise ValueError(
+                f"SAViConfig.decoder_kind={self.decoder_kind!r} is not known; valid values: {DECODER_KINDS}"
+            )
+        for name in ("encoder_kernel_size", "decoder_kernel_size"):
+            if getattr(self, name) % 2 == 0:
+                raise ValueError(f"SAViConfig.{name} must be odd (for 'same' padding), got {getattr(self, name)}")
+        stride_product = math.prod(self.resolved_encoder_strides)
+        if self.image_size % stride_product != 0:
+            raise ValueError(
+                f"SAViConfig.image_size={self.image_size} is not divisible by the product of "
+                f"encoder_strides={self.resolved_encoder_strides} ({stride_product})"
+            )
+        ratio = self.image_size / self.resolved_broadcast_size
+        if ratio < 1 or ratio != 2 ** round(math.log2(ratio)):
+            raise ValueError(
+                f"SAViConfig.image_size / decoder_broadcast_size must be a power of two (the decoder "
+                f"doubles the grid until it is full size), got {self.image_size} / {self.resolved_broadcast_size}"
+            )
+        if self.slot_dim % self.predictor_num_heads != 0:
+            raise ValueError(
+                f"SAViConfig.slot_dim={self.slot_dim} must be divisible by predictor_num_heads={self.predictor_num_heads}"
+            )
+
+    @property
+    def resolved_encoder_strides(self) -> tuple[int, ...]:
+        if self.encoder_strides is not None:
+            return tuple(self.encoder_strides)
+        first = 2 if self.image_size >= 128 else 1
+        return (first, 1, 1, 1)
+
+    @property
+    def resolved_broadcast_size(self) -> int:
+        if self.decoder_broadcast_size is not None:
+            return self.decoder_broadcast_size
+        return max(1, self.image_size // 8)
+
+    @property
+    def feature_grid_size(self) -> int:
+        """Side of the encoder's feature map: slot attention sees feature_grid_size**2 pixels."""
+        return self.image_size // math.prod(self.resolved_encoder_strides)
+
+
+@dataclass
+class SAViState:
+    """What SAVi carries from one frame to the next.
+
+    `slots` are the last frame's slots, or the initial slots before the first frame (then
+    `is_first` is True and the predictor is skipped). The LSTM tensors are (B*K, hidden), or None
+    when the predictor has no LSTM.
+    """
+
+    slots: Tensor
+    lstm_hidden: Tensor | None
+    lstm_cell: Tensor | None
+    is_first: bool
+
+
+def position_grid(size: int, device=None) -> Tensor:
+    """(size, size, 4) grid of (y, x, 1-y, 1-x), each from 0 to 1: SAVi's soft position input."""
+    ramp = torch.linspace(0.0, 1.0, size, device=device)
+    y, x = torch.meshgrid(ramp, ramp, indexing="ij")
+    return torch.stack([y, x, 1.0 - y, 1.0 - x], dim=-1)
+
+
+class SoftPositionEmbedding(nn.Module):
+    """Adds a learned linear function of the (y, x, 1-y, 1-x) grid to a channels-last feature map."""
+
+    def __init__(self, channels: int, size: int):
+        super().__init__()
+        self.projection = nn.Linear(4, channels)
+        self.register_buffer("grid", position_grid(size), persistent=False)
+
+    def forward(self, features: Tensor) -> Tensor:
+        return features + self.projection(self.grid)
+
+
+class SAViEncoder(nn.Module):
+    """Frame (B, 3, H, W) -> per-pixel features (B, N, encoder_mlp_dim)."""
+
+    def __init__(self, config: SAViConfig):
+        super().__init__()
+        strides = config.resolved_encoder_strides
+        layers = []
+        in_channels = 3
+        for index, stride in enumerate(strides):
+            layers.append(
+                nn.Conv2d(
+                    in_channels,
+                    config.encoder_channels,
+                    config.encoder_kernel_size,
+                    stride=stride,
+                    padding=config.encoder_kernel_size // 2,
+                )
+            )
+            # SlotFormer leaves out the last ReLU: the position embedding is added to it.
+            if index < len(strides) - 1:
+                layers.append(nn.ReLU())
+            in_channels = config.encoder_channels
+        self.cnn = nn.Sequential(*layers)
+        self.position = SoftPositionEmbedding(config.encoder_channels, config.feature_grid_size)
+        self.norm = nn.LayerNorm(config.encoder_channels)
+        self.mlp = nn.Sequential(
+            nn.Linear(config.encoder_channels, config.encoder_mlp_dim),
+            nn.ReLU(),
+            nn.Linear(config.encoder_mlp_dim, config.encoder_mlp_dim),
+        )
+
+    def forward(self, frames: Tensor) -> Tensor:
+        features = self.cnn(frames).permute(0, 2, 3, 1)  # (B, h, w, C)
+        features = self.position(features).flatten(1, 2)  # (B, N, C)
+        return self.mlp(self.norm(features))
+
+
+class SlotAttention(nn.Module):
+    """Slots compete for pixels: the softmax runs over the slot axis, so each pixel is shared out
+    among the slots, and each slot is then updated with the mean of the pixels it won."""
+
+    def __init__(self, input_dim: int, slot_dim: int, mlp_dim: int, num_iterations: int, epsilon: float = 1e-6):
+        super().__init__()
+        self.num_iterations = num_iterations
+        self.epsilon = epsilon
+        self.scale = slot_dim**-0.5
+        self.norm_inputs = nn.LayerNorm(input_dim)
+        self.norm_slots = nn.LayerNorm(slot_dim)
+        self.to_query = nn.Linear(slot_dim, slot_dim, bias=False)
+        self.to_key = nn.Linear(input_dim, slot_dim, bias=False)
+        self.to_value = nn.Linear(input_dim, slot_dim, bias=False)
+        self.gru = nn.GRUCell(slot_dim, slot_dim)
+        self.mlp = nn.Sequential(
+            nn.LayerNorm(slot_dim),
+            nn.Linear(slot_dim, mlp_dim),
+            nn.ReLU(),
+            nn.Linear(mlp_dim, slot_dim),
+        )
+
+    def forward(self, inputs: Tensor, slots: Tensor) -> tuple[Tensor, Tensor]:
+        """inputs (B, N, input_dim), slots (B, K, D) -> new slots (B, K, D), attention (B, K, N)."""
+        batch_size, num_slots, slot_dim = slots.shape
+        inputs = self.norm_inputs(inputs)
+        keys = self.to_key(inputs)
+        values = self.to_value(inputs)
+        for _ in range(self.num_iterations):
+            previous = slots
+            queries = self.to_query(self.norm_slots(slots))
+            logits = torch.einsum("bkd,bnd->bkn", queries, keys) * self.scale
+            attention = logits.softmax(dim=1)
+            weights = attention + self.epsilon
+            weights = weights / weights.sum(dim=-1, keepdim=True)
+            updates = torch.einsum("bkn,bnd->bkd", weights, values)
+            slots = self.gru(updates.reshape(-1, slot_dim), previous.reshape(-1, slot_dim))
+            slots = slots.reshape(batch_size, num_slots, slot_dim)
+            slots = slots + self.mlp(slots)
+        return slots, attention
+
+
+class SlotPredictor(nn.Module):
+    """Slots of frame t-1 -> prior slots for frame t: slots interact in a transformer, then each
+    slot's LSTM cell carries its own motion history along the clip."""
+
+    def __init__(self, config: SAViConfig):
+        super().__init__()
+        layer = nn.TransformerEncoderLayer(
+            config.slot_dim,
+            config.predictor_num_heads,
+            config.predictor_ff_dim,
+            dropout=0.0,
+            batch_first=True,
+            norm_first=True,
+        )
+        self.transformer = nn.TransformerEncoder(layer, config.predictor_num_layers, enable_nested_tensor=False)
+        if config.predictor_lstm:
+            self.lstm = nn.LSTMCell(config.slot_dim, config.predictor_lstm_dim)
+            self.lstm_out = nn.Linear(config.predictor_lstm_dim, config.slot_dim)
+        else:
+            self.lstm = None
+
+    def forward(
+        self, slots: Tensor, lstm_hidden: Tensor | None, lstm_cell: Tensor | None
+    ) -> tuple[Tensor, Tensor | None, Tensor | None]:
+        predicted = self.transformer(slots)
+        if self.lstm is None:
+            return predicted, None, None
+        batch_size, num_slots, slot_dim = predicted.shape
+        lstm_hidden, lstm_cell = self.lstm(predicted.reshape(-1, slot_dim), (lstm_hidden, lstm_cell))
+        predicted = self.lstm_out(lstm_hidden).reshape(batch_size, num_slots, slot_dim)
+        return predicted, lstm_hidden, lstm_cell
+
+
+class SpatialBroadcastDecoder(nn.Module):
+    """Each slot alone -> an RGB image and an alpha logit (B*K, 4, H, W). Shared over slots.
+
+    The slot is copied to every cell of a small grid, a position embedding tells the cells apart,
+    and stride-2 transposed convs double the grid until it is full size; one stride-1 layer and a
+    1x1 conv to 4 channels follow (SlotFormer's layout).
+    """
+
+    def __init__(self, config: SAViConfig):
+        super().__init__()
+        self.broadcast_size = config.resolved_broadcast_size
+        self.position = SoftPositionEmbedding(config.slot_dim, self.broadcast_size)
+        num_upsamplings = round(math.log2(config.image_size / self.broadcast_size))
+        kernel, padding = config.decoder_kernel_size, config.decoder_kernel_size // 2
+        layers = []
+        in_channels = config.slot_dim
+        for _ in range(num_upsamplings):
+            layers += [
+                nn.ConvTranspose2d(
+                    in_channels, config.decoder_channels, kernel, stride=2, padding=padding, output_padding=1
+                ),
+                nn.ReLU(),
+            ]
+            in_channels = config.decoder_channels
+        layers += [
+            nn.ConvTranspose2d(in_channels, config.decoder_channels, kernel, stride=1, padding=padding),
+            nn.ReLU(),
+            nn.Conv2d(config.decoder_channels, 4, kernel_size=1),
+        ]
+        self.convs = nn.Sequential(*layers)
+
+    def forward(self, slots: Tensor) -> Tensor:
+        """slots (M, D) -> (M, 4, H, W)."""
+        grid = slots[:, None, None, :].expand(-1, self.broadcast_size, self.broadcast_size, -1)
+        grid = self.position(grid).permute(0, 3, 1, 2)
+        return self.convs(grid)
+
+
+class SAVi(nn.Module):
+    """The slot encoder and its decoder. See the module docstring for the data flow."""
+
+    def __init__(self, config: SAViConfig):
+        super().__init__()
+        self.config = config
+        self.initial_latents = nn.Parameter(torch.randn(1, config.num_slots, config.slot_dim))
+        self.initial_mlp = nn.Sequential(
+            nn.Linear(config.slot_dim, config.init_mlp_dim),
+            nn.ReLU(),
+            nn.Linear(config.init_mlp_dim, config.slot_dim),
+        )
+        self.encoder = SAViEncoder(config)
+        self.slot_attention = SlotAttention(
+            config.encoder_mlp_dim, config.slot_dim, config.slot_mlp_dim, config.num_iterations
+        )
+        self.predictor = SlotPredictor(config)
+        self.decoder = SpatialBroadcastDecoder(config)
+
+    def initial_state(self, batch_size: int) -> SAViState:
+        """The state before a video's first frame: learned initial slots, zeroed LSTM."""
+        slots = self.initial_mlp(self.initial_latents).expand(batch_size, -1, -1)
+        lstm_hidden = lstm_cell = None
+        if self.config.predictor_lstm:
+            lstm_hidden = slots.new_zeros(batch_size * self.config.num_slots, self.config.predictor_lstm_dim)
+            lstm_cell = torch.zeros_like(lstm_hidden)
+        return SAViState(slots=slots, lstm_hidden=lstm_hidden, lstm_cell=lstm_cell, is_first=True)
+
+    def step(self, frame: Tensor, state: SAViState) -> tuple[Tensor, Tensor, SAViState]:
+        """One frame (B, 3, H, W) -> slots (B, K, D), attention (B, K, N), next state.
+
+        The predictor runs first (not before the first frame, which starts from the initial slots),
+        then slot attention refines its prediction on the new frame.
+        """
+        self._check_images(frame, "frame", expected_ndim=4)
+        slots, lstm_hidden, lstm_cell = state.slots, state.lstm_hidden, state.lstm_cell
+        if not state.is_first:
+            slots, lstm_hidden, lstm_cell = self.predictor(slots, lstm_hidden, lstm_cell)
+        slots, attention = self.slot_attention(self.encoder(frame), slots)
+        return slots, attention, SAViState(slots, lstm_hidden, lstm_cell, is_first=False)
+
+    def encode(self, video: Tensor) -> Tensor:
+        """Video (B, T, 3, H, W) -> slots (B, T, K, D), frame after frame from a fresh state."""
+        slots, _ = self._encode_with_attention(video)
+        return slots
+
+    def decode(self, slots: Tensor) -> tuple[Tensor, Tensor]:
+        """Slots (..., K, D) -> reconstruction (..., 3, H, W) and masks (..., K, 1, H, W).
+
+        The masks are a softmax over slots, so every pixel's masks sum to 1.
+        """
+        *leading, num_slots, slot_dim = slots.shape
+        decoded = self.decoder(slots.reshape(-1, slot_dim))
+        decoded = decoded.reshape(*leading, num_slots, *decoded.shape[1:])
+        rgb, alpha = decoded[..., :3, :, :], decoded[..., 3:, :, :]
+        masks = alpha.softmax(dim=-4)
+        reconstruction = (rgb * masks).sum(dim=-4)
+        return reconstruction, masks
+
+    def forward(self, video: Tensor) -> dict[str, Tensor]:
+        """Video (B, T, 3, H, W) in [-1, 1] -> slots, attention, reconstruction, masks and the MSE loss."""
+        slots, attention = self._encode_with_attention(video)
+        reconstruction, masks = self.decode(slots)
+        loss = F.mse_loss(reconstruction, video)
+        return {"slots": slots, "attention": attention, "recon": reconstruction, "masks": masks, "loss": loss}
+
+    def _encode_with_attention(self, video: Tensor) -> tuple[Tensor, Tensor]:
+        self._check_images(video, "video", expected_ndim=5)
+        state = self.initial_state(video.shape[0])
+        all_slots, all_attention = [], []
+        for t in range(video.shape[1]):
+            slots, attention, state = self.step(video[:, t], state)
+            all_slots.append(slots)
+            all_attention.append(attention)
+        return torch.stack(all_slots, dim=1), torch.stack(all_attention, dim=1)
+
+    def _check_images(self, images: Tensor, name: str, expected_ndim: int):
+        layout = "(B, 3, H, W)" if expected_ndim == 4 else "(B, T, 3, H, W)"
+        if images.ndim != expected_ndim or images.shape[-3] != 3:
+            raise ValueError(f"SAVi expects the {name} as {layout} RGB floats in [-1, 1], got shape {tuple(images.shape)}")
+        height, width = images.shape[-2:]
+        size = self.config.image_size
+        if (height, width) != (size, size):
+            raise ValueError(
+                f"SAVi was built for {size}x{size} images, got {height}x{width}; resize the frames to "
+                f"{size}x{size} or build SAVi with image_size={height} (square frames only)"
+            )

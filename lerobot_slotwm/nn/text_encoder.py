@@ -1,0 +1,95 @@
+"""The frozen sentence encoder that turns an instruction into one vector (the paper: T5-base, 768-d).
+
+It is deliberately not an nn.Module: a policy that holds it as an attribute does not put its
+weights into the policy's state dict, so checkpoints stay small and the encoder is always loaded by
+name (or from a local folder). Instructions repeat across a dataset, so each string is encoded
+once and cached.
+"""
+
+import os
+
+import torch
+from torch import Tensor
+
+DEFAULT_TEXT_ENCODER = "google-t5/t5-base"
+
+
+def _looks_like_path(name_or_path: str) -> bool:
+    return name_or_path.startswith(("/", "./", "../", "~")) or os.path.exists(name_or_path)
+
+
+def _load_tokenizer_and_model(name_or_path: str):
+    """T5 checkpoints load only their encoder (T5EncoderModel); other models load with AutoModel."""
+    from huggingface_hub import constants
+    from transformers import AutoConfig, AutoModel, AutoTokenizer, T5EncoderModel
+
+    location = os.path.expanduser(name_or_path)
+    if _looks_like_path(name_or_path) and not os.path.isdir(location):
+        raise FileNotFoundError(f"Text encoder folder {name_or_path!r} does not exist")
+    try:
+        config = AutoConfig.from_pretrained(location)
+        tokenizer = AutoTokenizer.from_pretrained(location)
+        if config.model_type == "t5":
+            model = T5EncoderModel.from_pretrained(location)
+        else:
+            model = AutoModel.from_pretrained(location)
+            if config.is_encoder_decoder:
+                model = model.get_encoder()
+    except OSError as error:
+        offline = " (HF_HUB_OFFLINE=1)" if constants.HF_HUB_OFFLINE else ""
+        raise OSError(
+            f"Could not load the text encoder {name_or_path!r}: it is not a local folder with a model and a "
+            f"tokenizer, not in the Hugging Face cache, and the hub could not be reached{offline}. On a machine "
+            f"with internet run `hf download {name_or_path} --local-dir DIR`, copy DIR here and pass the folder "
+            f"instead of the name."
+        ) from error
+    if tokenizer.pad_token is None:
+        raise ValueError(
+            f"The tokenizer of text encoder {name_or_path!r} has no padding token, so instructions cannot be "
+            f"batched; use an encoder model (T5, BERT, sentence-transformers, ...)"
+        )
+    return tokenizer, model
+
+
+class FrozenTextEncoder:
+    """Instruction strings -> (B, dim) sentence embeddings: the mean of the last hidden states over
+    the real (non-padding) tokens. Never trained, never in a state dict."""
+
+    def __init__(self, name_or_path: str = DEFAULT_TEXT_ENCODER, device: str | torch.device = "cpu"):
+        self.name_or_path = name_or_path
+        self._tokenizer, self._model = _load_tokenizer_and_model(name_or_path)
+        self._model.eval().requires_grad_(False)
+        self._model.to(device)
+        self._cache: dict[str, Tensor] = {}
+
+    @property
+    def dim(self) -> int:
+        return self._model.config.hidden_size
+
+    @property
+    def device(self) -> torch.device:
+        return next(self._model.parameters()).device
+
+    def to(self, device: str | torch.device) -> "FrozenTextEncoder":
+        self._model.to(device)
+        self._cache = {text: embedding.to(device) for text, embedding in self._cache.items()}
+        return self
+
+    @torch.no_grad()
+    def encode(self, texts: list[str]) -> Tensor:
+        """list of B instructions -> float32 (B, dim) on the encoder's device."""
+        if isinstance(texts, str) or not all(isinstance(text, str) for text in texts):
+            raise TypeError(f"FrozenTextEncoder.encode expects a list of strings, got {type(texts).__name__}")
+        if len(texts) == 0:
+            return torch.empty(0, self.dim, device=self.device)
+        new_texts = list(dict.fromkeys(text for text in texts if text not in self._cache))
+        if new_texts:
+            for text, embedding in zip(new_texts, self._embed(new_texts), strict=True):
+                self._cache[text] = embedding
+        return torch.stack([self._cache[text] for text in texts])
+
+    def _embed(self, texts: list[str]) -> Tensor:
+        batch = self._tokenizer(texts, padding=True, truncation=True, return_tensors="pt").to(self.device)
+        hidden = self._model(input_ids=batch["input_ids"], attention_mask=batch["attention_mask"]).last_hidden_state
+        mask = batch["attention_mask"][..., None].to(hidden.dtype)
+        return ((hidden * mask).sum(dim=1) / mask.sum(dim=1).clamp(min=1.0)).float()

@@ -1,0 +1,237 @@
+"""A scripted pusher for every Language-Table task family.
+
+It plays the role of Google's oracle (which generated the 200k-episode oracle datasets) with a
+simpler planner that is honest about its success rate (see benchmarks/oracle_success.py):
+
+1. Plan the pushed block's path to the goal around the other objects (a visibility graph over
+   circles around them) and push toward its first waypoint.
+2. Bring the pusher through free space (same planner, objects as circles) to a pre-push point
+   0.05 behind the block along the push direction (0.06 to 0.08 when that point is blocked).
+3. Push toward a point 0.01 behind the block centre, so the pusher stays behind the block and
+   slides back onto the push line when the block drifts; leave the push and realign when the
+   pusher is no longer behind the block, and retry from further back when the block is stuck.
+4. Slow down near the goal so the block does not overshoot.
+
+It reads the env only through `goal`, `object_positions()`, `effector_xy()` and
+`effector_target_xy()`.
+"""
+
+import numpy as np
+
+from lerobot_slotwm.sim.tasks import POLE, WORKSPACE_MAX_XY, WORKSPACE_MIN_XY
+
+MAX_STEP = 0.03  # metres per 10 Hz step, about the speed of Google's oracle
+SLOWDOWN_RADIUS = 0.1  # within this distance of the goal the pusher slows down...
+MIN_SPEED_FRACTION = 0.3  # ...to this fraction of MAX_STEP at the goal
+
+PUSHER_RADIUS = 0.0127
+BLOCK_RADIUS = 0.027  # a circle around any block footprint (the moon's half length is 0.026)
+POLE_RADIUS = 0.006
+FREE_SPACE_MARGIN = 0.008  # extra gap the pusher keeps from objects it must not touch
+BLOCK_PATH_MARGIN = 0.01  # extra gap the pushed block keeps from other objects
+# The block's detours stay this far inside the workspace, so the pusher can still get behind it.
+BLOCK_DETOUR_MIN_XY = WORKSPACE_MIN_XY + 0.04
+BLOCK_DETOUR_MAX_XY = WORKSPACE_MAX_XY - 0.04
+
+PRE_PUSH_DISTANCES = (0.05, 0.06, 0.07, 0.08)  # behind the block centre, first choice first
+PRE_PUSH_TOLERANCE = 0.01  # the pusher is "at" the pre-push point within this distance
+PUSH_AIM_BEHIND = 0.01  # while pushing, aim at this point behind the block centre
+PUSH_MAX_LATERAL = 0.02  # further off the push line than this, the pusher realigns
+PUSH_MIN_BEHIND = 0.012  # the pusher must be at least this far behind the block centre...
+PUSH_MAX_DISTANCE = 0.07  # ...and no further than this from it, else it has lost the block
+STUCK_WINDOW = 8  # pushing steps over which the block must move at least...
+STUCK_MIN_MOTION = 0.004  # ...this far, else the push is abandoned and retried from further back
+
+RING_NODES = 12  # waypoints around each obstacle in the visibility graph
+
+
+class ScriptedOracle:
+    """Scripted pushing policy: `reset()` at every episode start, then `act()` once per step."""
+
+    def __init__(self, env, max_step: float = MAX_STEP):
+        if not 0 < max_step <= 0.1:
+            raise ValueError(f"max_step must be in (0, 0.1] (the env's action bound), got {max_step}")
+        self.env = env
+        self.max_step = max_step
+        self.reset()
+
+    def reset(self) -> None:
+        self._pushing = False
+        self._push_history: list[np.ndarray] = []
+        self._standoff_index = 0
+
+    def act(self) -> np.ndarray:
+        """The next action: a (2,) float32 delta for the effector target, at most `max_step` long."""
+        goal = self.env.goal
+        positions = {name: np.asarray(xy, dtype=np.float64)[:2] for name, xy in self.env.object_positions().items()}
+        effector = np.asarray(self.env.effector_xy(), dtype=np.float64)[:2]
+        block = positions[goal.pushed]
+        final = goal.target_xy(positions)
+        remaining = float(np.linalg.norm(final - block))
+        if goal.is_success(positions):
+            return np.zeros(2, dtype=np.float32)
+
+        ignored = (goal.pushed, goal.reference) if goal.family in ("block2block", "block2pole") else (goal.pushed,)
+        block_waypoint = self._block_waypoint(block, final, positions, ignored)
+        push_direction = _unit(block_waypoint - block)
+        speed = self.max_step * float(np.clip(remaining / SLOWDOWN_RADIUS, MIN_SPEED_FRACTION, 1.0))
+
+        if self._pushing and not self._push_still_valid(effector, block, push_direction):
+            self._stop_pushing()
+        if not self._pushing:
+            pre_push = self._pre_push_point(block, push_direction, positions, goal.pushed)
+            if np.linalg.norm(effector - pre_push) <= PRE_PUSH_TOLERANCE:
+                self._pushing = True
+            else:
+                centres, radii = self._pusher_obstacles(positions)
+                waypoint = _shortest_path(effector, pre_push, centres, radii, WORKSPACE_MIN_XY, WORKSPACE_MAX_XY)[0]
+                return self._action_toward(effector, waypoint, self.max_step)
+
+        self._push_history.append(block)
+        aim = block - PUSH_AIM_BEHIND * push_direction
+        return self._action_toward(effector, effector + speed * _unit(aim - effector), speed)
+
+    def _push_still_valid(self, effector, block, direction) -> bool:
+        offset = effector - block
+        behind = -float(np.dot(offset, direction))
+        lateral = abs(float(_cross(direction, offset)))
+        if behind < PUSH_MIN_BEHIND or lateral > PUSH_MAX_LATERAL or np.linalg.norm(offset) > PUSH_MAX_DISTANCE:
+            return False
+        if len(self._push_history) >= STUCK_WINDOW:
+            moved = np.linalg.norm(block - self._push_history[-STUCK_WINDOW])
+            if moved < STUCK_MIN_MOTION:
+                self._standoff_index = (self._standoff_index + 1) % len(PRE_PUSH_DISTANCES)
+                return False
+        return True
+
+    def _stop_pushing(self) -> None:
+        self._pushing = False
+        self._push_history = []
+
+    def _block_waypoint(self, block, final, positions, ignored) -> np.ndarray:
+        """First point of the pushed block's path to `final` around the objects it should not hit."""
+        names = [name for name in positions if name not in ignored]
+        centres = np.array([positions[name] for name in names]).reshape(-1, 2)
+        radii = np.array([_object_radius(name) + BLOCK_RADIUS + BLOCK_PATH_MARGIN for name in names])
+        return _shortest_path(block, final, centres, radii, BLOCK_DETOUR_MIN_XY, BLOCK_DETOUR_MAX_XY)[0]
+
+    def _pre_push_point(self, block, direction, positions, pushed) -> np.ndarray:
+        """The point behind the block to push from: the first free, reachable standoff."""
+        others = [name for name in positions if name != pushed]
+        distances = PRE_PUSH_DISTANCES[self._standoff_index :] + PRE_PUSH_DISTANCES[: self._standoff_index]
+        candidates = [block - distance * direction for distance in distances]
+        reachable = [point for point in candidates if _inside_workspace(point)]
+        for point in reachable:
+            clear = all(
+                np.linalg.norm(point - positions[name]) > _object_radius(name) + PUSHER_RADIUS for name in others
+            )
+            if clear:
+                return point
+        return reachable[0] if reachable else np.clip(candidates[0], WORKSPACE_MIN_XY, WORKSPACE_MAX_XY)
+
+    def _pusher_obstacles(self, positions) -> tuple[np.ndarray, np.ndarray]:
+        names = list(positions)
+        centres = np.array([positions[name] for name in names]).reshape(-1, 2)
+        radii = np.array([_object_radius(name) + PUSHER_RADIUS + FREE_SPACE_MARGIN for name in names])
+        return centres, radii
+
+    def _action_toward(self, effector, point, max_length) -> np.ndarray:
+        """Delta on the effector target that brings the target to `point`, at most `max_length` from the effector."""
+        step = point - effector
+        length = np.linalg.norm(step)
+        if length > max_length:
+            step = step * (max_length / length)
+        desired = np.clip(effector + step, WORKSPACE_MIN_XY, WORKSPACE_MAX_XY)
+        action = desired - np.asarray(self.env.effector_target_xy(), dtype=np.float64)[:2]
+        norm = np.linalg.norm(action)
+        if norm > self.max_step:
+            action = action * (self.max_step / norm)
+        return action.astype(np.float32)
+
+
+def _object_radius(name: str) -> float:
+    return POLE_RADIUS if name == POLE else BLOCK_RADIUS
+
+
+def _shortest_path(start, goal, centres, radii, min_xy, max_xy) -> list[np.ndarray]:
+    """Shortest collision-free polyline from `start` to `goal` (without `start`) among circles.
+
+    A visibility graph: nodes on a ring just outside every circle (and inside the box `min_xy`,
+    `max_xy`), edges where a straight segment misses every circle, Dijkstra on top. Circles that hold `start` or `goal` shrink to leave them
+    outside (the pusher may start touching a block, and a goal may lie next to one). When no path
+    exists the straight segment is returned.
+    """
+    radii = np.minimum(radii, np.linalg.norm(centres - start, axis=1) - 1e-4)
+    radii = np.minimum(radii, np.linalg.norm(centres - goal, axis=1) - 1e-4)
+    keep = radii > 0
+    centres, radii = centres[keep], radii[keep]
+    if _segments_clear(start[None], goal[None], centres, radii)[0]:
+        return [goal]
+
+    angles = np.linspace(0.0, 2 * np.pi, RING_NODES, endpoint=False)
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    # Ring nodes far enough out that the chord between neighbours still misses the circle.
+    ring_radius = radii / np.cos(np.pi / RING_NODES) + 1e-3
+    ring_nodes = (centres[:, None, :] + ring_radius[:, None, None] * ring[None]).reshape(-1, 2)
+    outside_all = np.all(np.linalg.norm(ring_nodes[:, None] - centres[None], axis=2) >= radii[None], axis=1)
+    inside_box = np.all((ring_nodes >= min_xy) & (ring_nodes <= max_xy), axis=1)
+    ring_nodes = ring_nodes[outside_all & inside_box]
+    nodes = np.concatenate([start[None], ring_nodes, goal[None]])
+
+    count = len(nodes)
+    a = np.repeat(nodes, count, axis=0)
+    b = np.tile(nodes, (count, 1))
+    clear = _segments_clear(a, b, centres, radii).reshape(count, count)
+    lengths = np.where(clear, np.linalg.norm(nodes[:, None] - nodes[None], axis=2), np.inf)
+    previous = _dijkstra(lengths, source=0)
+    if previous[count - 1] < 0:
+        return [goal]
+    path = [count - 1]
+    while path[-1] != 0:
+        path.append(previous[path[-1]])
+    return [nodes[index] for index in reversed(path[:-1])]
+
+
+def _segments_clear(a, b, centres, radii) -> np.ndarray:
+    """For M segments a->b, whether each keeps outside every circle (M,)."""
+    if len(centres) == 0:
+        return np.ones(len(a), dtype=bool)
+    ab = (b - a)[:, None, :]
+    ac = centres[None] - a[:, None, :]
+    squared = np.sum(ab * ab, axis=2)
+    t = np.clip(np.sum(ac * ab, axis=2) / np.maximum(squared, 1e-12), 0.0, 1.0)
+    closest = a[:, None, :] + t[..., None] * ab
+    gaps = np.linalg.norm(closest - centres[None], axis=2)
+    return np.all(gaps >= radii[None], axis=1)
+
+
+def _dijkstra(lengths: np.ndarray, source: int) -> np.ndarray:
+    """Predecessor of every node on its shortest path from `source` (-1 where unreachable)."""
+    count = len(lengths)
+    distance = np.full(count, np.inf)
+    distance[source] = 0.0
+    previous = np.full(count, -1)
+    done = np.zeros(count, dtype=bool)
+    for _ in range(count):
+        current = int(np.argmin(np.where(done, np.inf, distance)))
+        if not np.isfinite(distance[current]):
+            break
+        done[current] = True
+        through = distance[current] + lengths[current]
+        better = (through < distance) & ~done
+        distance[better] = through[better]
+        previous[better] = current
+    return previous
+
+
+def _unit(vector: np.ndarray) -> np.ndarray:
+    norm = np.linalg.norm(vector)
+    return vector / norm if norm > 1e-9 else np.array([1.0, 0.0])
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> float:
+    return a[0] * b[1] - a[1] * b[0]
+
+
+def _inside_workspace(xy: np.ndarray) -> bool:
+    return bool(np.all(xy >= WORKSPACE_MIN_XY) and np.all(xy <= WORKSPACE_MAX_XY))

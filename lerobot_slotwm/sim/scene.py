@@ -1,0 +1,386 @@
+"""The PyBullet world of one Language-Table env: board, floor, xArm6 with its pusher, blocks, camera.
+
+Every scene owns a private PyBullet client in DIRECT mode, so several envs can live in one
+process without sharing state. The bodies are loaded once; `restore_initial_state()` brings the
+world back to the state it had right after loading (contacts included), which is both faster
+than `resetSimulation` and what makes an episode independent of the episodes before it.
+
+Frames: metres, +x away from the robot base, +y to the camera's right, z up; the board's top is
+at z = 0 and the collision floor 1 mm below it, as in the original.
+"""
+
+import numpy as np
+import pybullet
+import pybullet_data
+from pybullet_utils import bullet_client
+
+from lerobot_slotwm.sim import blocks
+
+# World (the workspace bounds and reset region live in tasks.py)
+BOARD_CENTRE = (0.35, 0.0, 0.0)
+BOARD_SIZE = (0.4572, 0.6096)
+BOARD_RGBA = (0.2, 0.2, 0.2, 1.0)
+FLOOR_Z = -0.001
+FLOOR_LATERAL_FRICTION = 1.0
+GRAVITY = -9.8
+PHYSICS_TIME_STEP = 1.0 / 240.0
+CONTROL_FREQUENCY = 10
+SUBSTEPS_PER_CONTROL_STEP = round(1.0 / (PHYSICS_TIME_STEP * CONTROL_FREQUENCY))  # 24
+
+# Robot and effector
+ROBOT_URDF = "xarm/xarm6_robot_white.urdf"
+EFFECTOR_LINK = 6
+HIDDEN_ARM_LINKS = (1, 2, 3)  # link1 (shoulder), link2 (upper arm), link3 (elbow) of the xArm6
+ARM_JOINT_FORCE = 1200.0
+IK_ITERATIONS = 100
+EFFECTOR_HEIGHT = 0.145
+INITIAL_EFFECTOR_XY = (0.3, -0.2)
+# Link 6 points straight down: a half turn about y.
+EFFECTOR_DOWN_ORIENTATION = (0.0, 1.0, 0.0, 0.0)
+PUSHER_RADIUS = 0.0127
+PUSHER_LENGTH = 0.135
+PUSHER_MASS = 0.1
+PUSHER_LATERAL_FRICTION = 1.0
+PUSHER_RGBA = (0.75, 0.75, 0.75, 1.0)
+# Gap between link 6's frame and the pusher's top, so that the tip clears the board by ~8 mm
+# (0.145 - 0.002 - 0.135 = 0.008) as in the original.
+PUSHER_MOUNT_GAP = 0.002
+
+# Camera (the SPEC's pose and its 320 x 180 pinhole intrinsics)
+CAMERA_POSITION = (0.75, 0.0, 0.5)
+CAMERA_EULER = (np.pi / 5, np.pi, -np.pi / 2)
+NATIVE_WIDTH, NATIVE_HEIGHT = 320, 180
+NATIVE_FX = NATIVE_FY = 256.96
+NATIVE_CX, NATIVE_CY = 160.0, 90.0
+CAMERA_NEAR, CAMERA_FAR = 0.01, 10.0
+
+# Names in the segmentation map besides the blocks' and the pole's own.
+BACKGROUND, FLOOR, BOARD, ARM = "background", "floor", "board", "arm"
+
+# Objects not on the table wait here, far outside the camera's view, resting on the floor.
+_PARKING_XY = (-3.0, 3.0)
+
+
+def camera_rotation() -> np.ndarray:
+    """3x3 rotation whose columns are the camera's right, down and viewing axes in the world."""
+    quaternion = pybullet.getQuaternionFromEuler(CAMERA_EULER)
+    return np.asarray(pybullet.getMatrixFromQuaternion(quaternion)).reshape(3, 3)
+
+
+def camera_intrinsics(height: int, width: int) -> tuple[float, float, float, float]:
+    """(fx, fy, cx, cy) for an image of this size: the native intrinsics scaled with the size.
+
+    A render at any size therefore sees the same field of view as the 320 x 180 camera, like a
+    resize of its image would.
+    """
+    scale_x, scale_y = width / NATIVE_WIDTH, height / NATIVE_HEIGHT
+    return NATIVE_FX * scale_x, NATIVE_FY * scale_y, NATIVE_CX * scale_x, NATIVE_CY * scale_y
+
+
+def view_matrix() -> list[float]:
+    rotation = camera_rotation()
+    eye = np.asarray(CAMERA_POSITION)
+    target = eye + rotation @ np.array([0.0, 0.0, 1.0])
+    up = rotation @ np.array([0.0, -1.0, 0.0])
+    return list(pybullet.computeViewMatrix(eye.tolist(), target.tolist(), up.tolist()))
+
+
+def projection_matrix(height: int, width: int) -> list[float]:
+    """OpenGL projection (column-major, as PyBullet takes it) of a pinhole camera.
+
+    Pixel rows grow downward, so cy maps to the NDC y axis with a flipped sign.
+    """
+    fx, fy, cx, cy = camera_intrinsics(height, width)
+    near, far = CAMERA_NEAR, CAMERA_FAR
+    rows = np.array(
+        [
+            [2 * fx / width, 0.0, 1 - 2 * cx / width, 0.0],
+            [0.0, 2 * fy / height, 2 * cy / height - 1, 0.0],
+            [0.0, 0.0, -(far + near) / (far - near), -2 * far * near / (far - near)],
+            [0.0, 0.0, -1.0, 0.0],
+        ]
+    )
+    return rows.T.reshape(-1).tolist()
+
+
+def project_to_pixels(points_xyz: np.ndarray, height: int, width: int) -> np.ndarray:
+    """(N, 3) world points -> (N, 2) pixel coordinates (column u, row v) by the pinhole model."""
+    fx, fy, cx, cy = camera_intrinsics(height, width)
+    in_camera = (np.asarray(points_xyz, dtype=np.float64) - np.asarray(CAMERA_POSITION)) @ camera_rotation()
+    u = fx * in_camera[:, 0] / in_camera[:, 2] + cx
+    v = fy * in_camera[:, 1] / in_camera[:, 2] + cy
+    return np.stack([u, v], axis=1)
+
+
+class LanguageTableScene:
+    """Board, floor, arm, pusher and the given objects in a private PyBullet client.
+
+    Args:
+        block_names: the blocks of this scene's block set, e.g. `blocks.BLOCK_SETS["4"]`.
+        with_pole: whether the purple pole of the block-to-pole task is part of the scene.
+    """
+
+    def __init__(self, block_names: tuple[str, ...], with_pole: bool):
+        self.block_names = tuple(block_names)
+        self.object_names = self.block_names + ((blocks.POLE_NAME,) if with_pole else ())
+        self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
+        self.client.setGravity(0, 0, GRAVITY)
+        self.client.setTimeStep(PHYSICS_TIME_STEP)
+
+        # TinyRenderer draws bodies in the order they were made and shades a pixel only when it
+        # passes the depth test, so making the front-most bodies first saves shading the floor and
+        # the board behind them (about a quarter of the render time at 320 x 180).
+        self._object_ids = {name: self._create_block(name) for name in self.block_names}
+        if with_pole:
+            self._object_ids[blocks.POLE_NAME] = self._create_pole()
+        self._robot_id, self._arm_joints = self._load_robot()
+        self._pusher_id = self._attach_pusher()
+        self._board_id = self._create_board()
+        self._floor_id = self.client.loadURDF("plane.urdf", basePosition=(0, 0, FLOOR_Z))
+        self.client.changeDynamics(self._floor_id, -1, lateralFriction=FLOOR_LATERAL_FRICTION)
+        self.segmentation_names = {
+            -1: BACKGROUND,
+            self._floor_id: FLOOR,
+            self._board_id: BOARD,
+            self._robot_id: ARM,
+            self._pusher_id: ARM,
+            **{body_id: name for name, body_id in self._object_ids.items()},
+        }
+
+        self._view_matrix = view_matrix()
+        self._projection_matrices: dict[tuple[int, int], list[float]] = {}
+        self._park_objects()
+        self.home_joint_positions = self._solve_ik(INITIAL_EFFECTOR_XY, refinements=10)
+        self.teleport_effector(INITIAL_EFFECTOR_XY)
+        self._initial_state = self.client.saveState()
+
+    # ----- building -----
+
+    def _create_board(self) -> int:
+        half_x, half_y = BOARD_SIZE[0] / 2, BOARD_SIZE[1] / 2
+        visual = self.client.createVisualShape(
+            pybullet.GEOM_BOX, halfExtents=(half_x, half_y, 0.0005), rgbaColor=BOARD_RGBA
+        )
+        x, y, _ = BOARD_CENTRE
+        # Visual only: its top face is the board surface at z = 0; the floor below does the colliding.
+        return self.client.createMultiBody(baseMass=0, baseVisualShapeIndex=visual, basePosition=(x, y, -0.0005))
+
+    def _load_robot(self) -> tuple[int, list[int]]:
+        robot_id = self.client.loadURDF(ROBOT_URDF, basePosition=(0, 0, 0), useFixedBase=True)
+        arm_joints = [
+            j for j in range(self.client.getNumJoints(robot_id))
+            if self.client.getJointInfo(robot_id, j)[2] == pybullet.JOINT_REVOLUTE
+        ]
+        # The shoulder and upper arm are never in the camera's view for an effector inside the
+        # workspace, yet their ~34k triangles cost TinyRenderer ~5 ms a frame; a fully transparent
+        # visual is skipped. (tests/test_sim_geometry.py checks that the images do not change.)
+        for link in HIDDEN_ARM_LINKS:
+            self.client.changeVisualShape(robot_id, link, rgbaColor=(1, 1, 1, 0))
+        return robot_id, arm_joints
+
+    def _attach_pusher(self) -> int:
+        collision = self.client.createCollisionShape(pybullet.GEOM_CYLINDER, radius=PUSHER_RADIUS, height=PUSHER_LENGTH)
+        visual = self.client.createVisualShape(
+            pybullet.GEOM_CYLINDER, radius=PUSHER_RADIUS, length=PUSHER_LENGTH, rgbaColor=PUSHER_RGBA
+        )
+        pusher_id = self.client.createMultiBody(
+            baseMass=PUSHER_MASS, baseCollisionShapeIndex=collision, baseVisualShapeIndex=visual
+        )
+        self.client.changeDynamics(pusher_id, -1, lateralFriction=PUSHER_LATERAL_FRICTION)
+        # The constraint's parent frame is given relative to link 6's centre of mass, not its frame.
+        com_position, com_orientation = self.client.getDynamicsInfo(self._robot_id, EFFECTOR_LINK)[3:5]
+        centre_in_link_frame = (0.0, 0.0, PUSHER_MOUNT_GAP + PUSHER_LENGTH / 2)  # link 6's z points down
+        com_inverse = self.client.invertTransform(com_position, com_orientation)
+        centre_in_com_frame, rotation_in_com_frame = self.client.multiplyTransforms(
+            *com_inverse, centre_in_link_frame, (0, 0, 0, 1)
+        )
+        self.client.createConstraint(
+            parentBodyUniqueId=self._robot_id,
+            parentLinkIndex=EFFECTOR_LINK,
+            childBodyUniqueId=pusher_id,
+            childLinkIndex=-1,
+            jointType=pybullet.JOINT_FIXED,
+            jointAxis=(0, 0, 0),
+            parentFramePosition=centre_in_com_frame,
+            childFramePosition=(0, 0, 0),
+            parentFrameOrientation=rotation_in_com_frame,
+        )
+        return pusher_id
+
+    def _create_block(self, name: str) -> int:
+        mesh = blocks.block_mesh(blocks.block_shape(name))
+        # Given only vertices, PyBullet makes the collision shape their convex hull (so the moon
+        # collides as its hull, as with the original's dynamic mesh); the visual keeps the true outline.
+        collision = self.client.createCollisionShape(pybullet.GEOM_MESH, vertices=mesh.vertices.tolist())
+        visual = self.client.createVisualShape(
+            pybullet.GEOM_MESH,
+            vertices=mesh.vertices.tolist(),
+            indices=mesh.indices.tolist(),
+            normals=mesh.normals.tolist(),
+            rgbaColor=blocks.block_rgba(name),
+        )
+        body_id = self.client.createMultiBody(
+            baseMass=blocks.BLOCK_MASS, baseCollisionShapeIndex=collision, baseVisualShapeIndex=visual
+        )
+        self.client.changeDynamics(
+            body_id,
+            -1,
+            lateralFriction=blocks.BLOCK_LATERAL_FRICTION,
+            rollingFriction=blocks.BLOCK_ROLLING_FRICTION,
+        )
+        return body_id
+
+    def _create_pole(self) -> int:
+        half_extents = (blocks.POLE_WIDTH / 2, blocks.POLE_WIDTH / 2, blocks.POLE_HEIGHT / 2)
+        collision = self.client.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half_extents)
+        visual = self.client.createVisualShape(pybullet.GEOM_BOX, halfExtents=half_extents, rgbaColor=blocks.POLE_RGBA)
+        return self.client.createMultiBody(
+            baseMass=blocks.POLE_MASS, baseCollisionShapeIndex=collision, baseVisualShapeIndex=visual
+        )
+
+    def _park_objects(self) -> None:
+        for index, name in enumerate(self.object_names):
+            self.place_object(name, _PARKING_XY[0] - 0.2 * index, _PARKING_XY[1], 0.0)
+
+    @staticmethod
+    def rest_height(name: str) -> float:
+        """z of an object's centre when its mesh stands on the floor.
+
+        Blocks settle about 1 mm higher: PyBullet pads convex hulls with a 1 mm collision margin
+        (the original's blocks, loaded the same way, had it too).
+        """
+        height = blocks.POLE_HEIGHT if name == blocks.POLE_NAME else blocks.BLOCK_HEIGHT
+        return FLOOR_Z + height / 2
+
+    # ----- state -----
+
+    def restore_initial_state(self) -> None:
+        """The world as right after loading: objects parked, arm at its initial pose, same contacts."""
+        self.client.restoreState(self._initial_state)
+
+    def step_physics(self, substeps: int) -> None:
+        for _ in range(substeps):
+            self.client.stepSimulation()
+
+    def _solve_ik(self, xy, refinements: int = 1) -> list[float]:
+        """Joint angles that put link 6 at (x, y, EFFECTOR_HEIGHT) pointing down.
+
+        PyBullet's IK starts from the current joint state, so `refinements` > 1 re-solves from each
+        answer (used once, from the URDF's zero pose, to find the initial pose).
+        """
+        target = (float(xy[0]), float(xy[1]), EFFECTOR_HEIGHT)
+        for _ in range(refinements):
+            solution = self.client.calculateInverseKinematics(
+                self._robot_id,
+                EFFECTOR_LINK,
+                target,
+                EFFECTOR_DOWN_ORIENTATION,
+                maxNumIterations=IK_ITERATIONS,
+            )
+            if refinements > 1:
+                self._set_joint_positions(solution)
+        return list(solution)
+
+    def _set_joint_positions(self, joint_positions) -> None:
+        for joint, angle in zip(self._arm_joints, joint_positions):
+            self.client.resetJointState(self._robot_id, joint, angle, 0.0)
+
+    def _command_joints(self, joint_positions) -> None:
+        self.client.setJointMotorControlArray(
+            self._robot_id,
+            self._arm_joints,
+            pybullet.POSITION_CONTROL,
+            targetPositions=joint_positions,
+            forces=[ARM_JOINT_FORCE] * len(self._arm_joints),
+        )
+
+    def teleport_effector(self, xy) -> None:
+        """Put the arm at an IK pose for `xy` at once (no sweep through the objects) and hold it there."""
+        solution = self._solve_ik(xy)
+        self._set_joint_positions(solution)
+        self._sync_pusher()
+        self._command_joints(solution)
+
+    def _sync_pusher(self) -> None:
+        """Move the pusher body to where its constraint wants it, after a joint teleport."""
+        frame_position, frame_orientation = self.client.getLinkState(
+            self._robot_id, EFFECTOR_LINK, computeForwardKinematics=True
+        )[4:6]
+        centre = (0.0, 0.0, PUSHER_MOUNT_GAP + PUSHER_LENGTH / 2)
+        position, orientation = self.client.multiplyTransforms(frame_position, frame_orientation, centre, (0, 0, 0, 1))
+        self.client.resetBasePositionAndOrientation(self._pusher_id, position, orientation)
+        self.client.resetBaseVelocity(self._pusher_id, (0, 0, 0), (0, 0, 0))
+
+    def drive_effector(self, xy) -> None:
+        """One 10 Hz control step: IK for the target, then 24 physics sub-steps under position control."""
+        self._command_joints(self._solve_ik(xy))
+        self.step_physics(SUBSTEPS_PER_CONTROL_STEP)
+
+    def place_object(self, name: str, x: float, y: float, yaw: float, drop: float = 0.0) -> None:
+        """Put an object upright at (x, y) with a yaw, `drop` metres above its resting height, at rest."""
+        body_id = self._object_ids[name]
+        position = (float(x), float(y), self.rest_height(name) + drop)
+        self.client.resetBasePositionAndOrientation(body_id, position, self.client.getQuaternionFromEuler((0, 0, yaw)))
+        self.client.resetBaseVelocity(body_id, (0, 0, 0), (0, 0, 0))
+
+    # ----- reading -----
+
+    def effector_position(self) -> np.ndarray:
+        """World position of link 6's frame, the point the IK drives."""
+        return np.asarray(
+            self.client.getLinkState(self._robot_id, EFFECTOR_LINK, computeForwardKinematics=True)[4]
+        )
+
+    def pusher_tip_position(self) -> np.ndarray:
+        position, orientation = self.client.getBasePositionAndOrientation(self._pusher_id)
+        axis = np.asarray(self.client.getMatrixFromQuaternion(orientation)).reshape(3, 3)[:, 2]
+        # The cylinder's axis is its local z; the tip is the lower end.
+        tip_a = np.asarray(position) + axis * PUSHER_LENGTH / 2
+        tip_b = np.asarray(position) - axis * PUSHER_LENGTH / 2
+        return tip_a if tip_a[2] < tip_b[2] else tip_b
+
+    def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(position (3,), orientation as roll, pitch, yaw (3,)) of a block or the pole."""
+        position, orientation = self.client.getBasePositionAndOrientation(self._object_ids[name])
+        return np.asarray(position), np.asarray(self.client.getEulerFromQuaternion(orientation))
+
+    def object_speed(self, name: str) -> tuple[float, float]:
+        """(linear speed, angular speed) of a block or the pole."""
+        linear, angular = self.client.getBaseVelocity(self._object_ids[name])
+        return float(np.linalg.norm(linear)), float(np.linalg.norm(angular))
+
+    def object_aabb(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        low, high = self.client.getAABB(self._object_ids[name])
+        return np.asarray(low), np.asarray(high)
+
+    # ----- camera -----
+
+    def _camera_image(self, height: int, width: int, with_segmentation: bool):
+        key = (height, width)
+        if key not in self._projection_matrices:
+            self._projection_matrices[key] = projection_matrix(height, width)
+        flags = 0 if with_segmentation else pybullet.ER_NO_SEGMENTATION_MASK
+        return self.client.getCameraImage(
+            width,
+            height,
+            viewMatrix=self._view_matrix,
+            projectionMatrix=self._projection_matrices[key],
+            renderer=pybullet.ER_TINY_RENDERER,
+            flags=flags,
+        )
+
+    def render(self, height: int, width: int) -> np.ndarray:
+        """The camera's image, uint8 (height, width, 3)."""
+        rgba = self._camera_image(height, width, with_segmentation=False)[2]
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+
+    def segmentation(self, height: int, width: int) -> np.ndarray:
+        """Body id per pixel, int32 (height, width), -1 where no body is seen; see `segmentation_names`."""
+        segmentation = self._camera_image(height, width, with_segmentation=True)[4]
+        return np.asarray(segmentation, dtype=np.int32).reshape(height, width)
+
+    def close(self) -> None:
+        if self.client is not None:
+            self.client.disconnect()
+            self.client = None

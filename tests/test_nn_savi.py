@@ -1,0 +1,154 @@
+import pytest
+import torch
+
+from lerobot_slotwm.nn.savi import SAVi, SAViConfig
+
+torch.set_num_threads(2)
+
+
+def tiny_config(**overrides) -> SAViConfig:
+    sizes = dict(
+        num_slots=3,
+        slot_dim=16,
+        image_size=16,
+        encoder_channels=8,
+        encoder_mlp_dim=16,
+        slot_mlp_dim=32,
+        init_mlp_dim=16,
+        predictor_num_heads=2,
+        predictor_ff_dim=32,
+        predictor_lstm_dim=16,
+        decoder_channels=8,
+        clip_len=3,
+    )
+    sizes.update(overrides)
+    return SAViConfig(**sizes)
+
+
+def moving_squares_video(batch_size: int, num_frames: int, size: int, seed: int = 0) -> torch.Tensor:
+    """Grey background with a red and a blue square that move one pixel per frame; in [-1, 1]."""
+    generator = torch.Generator().manual_seed(seed)
+    video = torch.full((batch_size, num_frames, 3, size, size), -0.5)
+    for b in range(batch_size):
+        corners = torch.randint(0, size // 2, (2, 2), generator=generator)
+        for t in range(num_frames):
+            for colour, (y, x) in zip(((1.0, -1.0, -1.0), (-1.0, -1.0, 1.0)), corners.tolist(), strict=True):
+                y, x = min(y + t, size - 4), min(x + t, size - 4)
+                video[b, t, :, y : y + 4, x : x + 4] = torch.tensor(colour)[:, None, None]
+    return video
+
+
+def test_paper_rules_for_strides_and_broadcast_size():
+    assert SAViConfig().resolved_encoder_strides == (1, 1, 1, 1)
+    assert SAViConfig().resolved_broadcast_size == 8
+    at_128 = SAViConfig(image_size=128)
+    assert at_128.resolved_encoder_strides == (2, 1, 1, 1)
+    assert at_128.resolved_broadcast_size == 16
+    assert at_128.feature_grid_size == 64
+    assert SAViConfig(encoder_strides=(2, 1, 1, 1)).feature_grid_size == 32
+
+
+@pytest.mark.parametrize("predictor_lstm", [True, False])
+def test_shapes(predictor_lstm):
+    config = tiny_config(predictor_lstm=predictor_lstm)
+    model = SAVi(config)
+    video = moving_squares_video(2, 3, 16)
+    out = model(video)
+    assert out["slots"].shape == (2, 3, 3, 16)
+    assert out["attention"].shape == (2, 3, 3, 16 * 16)
+    assert out["recon"].shape == video.shape
+    assert out["masks"].shape == (2, 3, 3, 1, 16, 16)
+    assert out["loss"].ndim == 0
+
+    state = model.initial_state(2)
+    assert state.is_first and state.slots.shape == (2, 3, 16)
+    slots, attention, state = model.step(video[:, 0], state)
+    assert slots.shape == (2, 3, 16) and attention.shape == (2, 3, 256) and not state.is_first
+    if predictor_lstm:
+        assert state.lstm_hidden.shape == (2 * 3, 16)
+    else:
+        assert state.lstm_hidden is None
+
+
+def test_strided_encoder_shrinks_the_attention_grid():
+    model = SAVi(tiny_config(image_size=32, encoder_strides=(2, 1, 1, 1)))
+    out = model(moving_squares_video(1, 2, 32))
+    assert out["attention"].shape == (1, 2, 3, 16 * 16)
+    assert out["recon"].shape == (1, 2, 3, 32, 32)
+
+
+def test_attention_is_a_softmax_over_slots_and_masks_sum_to_one():
+    model = SAVi(tiny_config())
+    out = model(moving_squares_video(2, 2, 16))
+    assert torch.allclose(out["attention"].sum(dim=2), torch.ones(2, 2, 256), atol=1e-5)
+    assert not torch.allclose(out["attention"].sum(dim=3), torch.ones(2, 2, 3), atol=1e-2)
+    assert torch.allclose(out["masks"].sum(dim=2), torch.ones(2, 2, 1, 16, 16), atol=1e-5)
+
+
+def test_predictor_runs_before_every_frame_but_the_first():
+    torch.manual_seed(0)
+    model = SAVi(tiny_config())
+    video = moving_squares_video(1, 3, 16)
+    with torch.no_grad():
+        before = model.encode(video)
+        for parameter in model.predictor.parameters():
+            parameter.add_(0.5)
+        after = model.encode(video)
+    assert torch.allclose(before[:, 0], after[:, 0])
+    assert not torch.allclose(before[:, 1], after[:, 1], atol=1e-4)
+
+
+def test_encoding_is_causal_over_time():
+    model = SAVi(tiny_config())
+    video = moving_squares_video(1, 3, 16)
+    changed = video.clone()
+    changed[:, 2] = 1.0
+    with torch.no_grad():
+        slots, slots_changed = model.encode(video), model.encode(changed)
+    assert torch.allclose(slots[:, :2], slots_changed[:, :2])
+    assert not torch.allclose(slots[:, 2], slots_changed[:, 2], atol=1e-4)
+
+
+def test_decode_accepts_any_leading_dims():
+    model = SAVi(tiny_config())
+    recon, masks = model.decode(torch.randn(3, 16))
+    assert recon.shape == (3, 16, 16) and masks.shape == (3, 1, 16, 16)
+    recon, masks = model.decode(torch.randn(2, 4, 5, 3, 16))
+    assert recon.shape == (2, 4, 5, 3, 16, 16) and masks.shape == (2, 4, 5, 3, 1, 16, 16)
+
+
+def test_wrong_image_size_is_a_clear_error():
+    model = SAVi(tiny_config())
+    with pytest.raises(ValueError, match="SAVi was built for 16x16 images, got 24x24"):
+        model(torch.zeros(1, 2, 3, 24, 24))
+    with pytest.raises(ValueError, match=r"\(B, 3, H, W\).*got shape \(1, 1, 16, 16\)"):
+        model.step(torch.zeros(1, 1, 16, 16), model.initial_state(1))
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (dict(decoder_kind="transformer"), r"decoder_kind='transformer' is not known; valid values: \('broadcast',\)"),
+        (dict(image_size=18, encoder_strides=(2, 2, 1, 1)), "not divisible by the product of encoder_strides"),
+        (dict(decoder_broadcast_size=3), "must be a power of two"),
+        (dict(predictor_num_heads=3), "divisible by predictor_num_heads=3"),
+    ],
+)
+def test_bad_config_is_a_clear_error(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        tiny_config(**overrides)
+
+
+def test_reconstruction_loss_falls_when_overfitting_a_tiny_batch():
+    torch.manual_seed(0)
+    model = SAVi(tiny_config())
+    video = moving_squares_video(2, 3, 16)
+    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(40):
+        loss = model(video)["loss"]
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.3 * losses[0], losses

@@ -1,0 +1,119 @@
+import pytest
+import torch
+from tokenizers import Tokenizer, models, pre_tokenizers
+from transformers import BertConfig, BertModel, PreTrainedTokenizerFast, T5Config, T5EncoderModel
+
+from lerobot_slotwm.nn.text_encoder import FrozenTextEncoder
+
+torch.set_num_threads(2)
+
+WORDS = ["push", "the", "red", "moon", "blue", "cube", "to", "left", "of", "board", "star"]
+
+
+def save_word_tokenizer(folder, pad: str, unk: str, **special_tokens):
+    """A whitespace word-level tokenizer over WORDS, built offline."""
+    vocab = {token: index for index, token in enumerate([pad, unk, *special_tokens.values(), *WORDS])}
+    backend = Tokenizer(models.WordLevel(vocab, unk_token=unk))
+    backend.pre_tokenizer = pre_tokenizers.Whitespace()
+    tokenizer = PreTrainedTokenizerFast(
+        tokenizer_object=backend, pad_token=pad, unk_token=unk, model_max_length=32, **special_tokens
+    )
+    tokenizer.save_pretrained(folder)
+    return len(vocab)
+
+
+@pytest.fixture(scope="module")
+def tiny_t5(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("tiny_t5")
+    vocab_size = save_word_tokenizer(folder, pad="<pad>", unk="<unk>", eos_token="</s>")
+    torch.manual_seed(0)
+    config = T5Config(
+        vocab_size=vocab_size, d_model=16, d_kv=8, d_ff=32, num_layers=2, num_heads=2,
+        pad_token_id=0, eos_token_id=2, decoder_start_token_id=0,
+    )  # fmt: skip
+    T5EncoderModel(config).save_pretrained(folder)
+    return str(folder)
+
+
+@pytest.fixture(scope="module")
+def tiny_bert(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("tiny_bert")
+    vocab_size = save_word_tokenizer(folder, pad="[PAD]", unk="[UNK]", cls_token="[CLS]", sep_token="[SEP]")
+    torch.manual_seed(0)
+    config = BertConfig(
+        vocab_size=vocab_size, hidden_size=12, num_hidden_layers=1, num_attention_heads=2, intermediate_size=24,
+        pad_token_id=0,
+    )  # fmt: skip
+    BertModel(config).save_pretrained(folder)
+    return str(folder)
+
+
+def test_t5_loads_only_the_encoder_and_gives_one_vector_per_instruction(tiny_t5):
+    encoder = FrozenTextEncoder(tiny_t5)
+    assert encoder.dim == 16
+    assert type(encoder._model).__name__ == "T5EncoderModel"
+    embeddings = encoder.encode(["push the red moon", "push the blue cube to the left of the star"])
+    assert embeddings.shape == (2, 16) and embeddings.dtype == torch.float32
+    assert not torch.allclose(embeddings[0], embeddings[1])
+
+
+def test_other_models_load_with_auto_model(tiny_bert):
+    encoder = FrozenTextEncoder(tiny_bert)
+    assert encoder.dim == 12
+    assert encoder.encode(["push the red moon"]).shape == (1, 12)
+
+
+def test_mean_pooling_ignores_padding(tiny_t5):
+    short, long = "push the red moon", "push the blue cube to the left of the board"
+    alone = FrozenTextEncoder(tiny_t5).encode([short])
+    encoder = FrozenTextEncoder(tiny_t5)
+    batched = encoder.encode([short, long])
+    assert torch.allclose(alone[0], batched[0], atol=1e-5)
+
+    tokens = encoder._tokenizer([short], return_tensors="pt")
+    with torch.no_grad():
+        hidden = encoder._model(**tokens).last_hidden_state
+    assert torch.allclose(alone[0], hidden[0].mean(dim=0), atol=1e-5)
+
+
+def test_each_instruction_is_encoded_once(tiny_t5, monkeypatch):
+    encoder = FrozenTextEncoder(tiny_t5)
+    embed = encoder._embed
+    calls = []
+
+    def counting_embed(texts):
+        calls.append(list(texts))
+        return embed(texts)
+
+    monkeypatch.setattr(encoder, "_embed", counting_embed)
+    first = encoder.encode(["push the red moon", "push the blue cube", "push the red moon"])
+    again = encoder.encode(["push the blue cube", "push the red moon"])
+    assert calls == [["push the red moon", "push the blue cube"]]
+    assert torch.equal(first[0], first[2]) and torch.equal(again[1], first[0])
+
+
+def test_weights_stay_out_of_a_holding_modules_state_dict(tiny_t5):
+    holder = torch.nn.Module()
+    holder.text_encoder = FrozenTextEncoder(tiny_t5)
+    holder.head = torch.nn.Linear(16, 2)
+    assert set(holder.state_dict()) == {"head.weight", "head.bias"}
+    assert not any(parameter.requires_grad for parameter in holder.text_encoder._model.parameters())
+
+
+def test_a_single_string_is_rejected(tiny_t5):
+    with pytest.raises(TypeError, match="a list of strings"):
+        FrozenTextEncoder(tiny_t5).encode("push the red moon")
+
+
+def test_missing_folder_is_a_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        FrozenTextEncoder(str(tmp_path / "no_such_model"))
+
+
+def test_uncached_name_offline_tells_the_user_to_pass_a_folder(monkeypatch):
+    import huggingface_hub.constants
+
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_OFFLINE", True)
+    with pytest.raises(OSError, match=r"(?s)HF_HUB_OFFLINE=1.*pass the folder"):
+        FrozenTextEncoder("slotwm-tests/model-that-is-not-cached")

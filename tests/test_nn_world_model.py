@@ -1,0 +1,120 @@
+import pytest
+import torch
+
+from lerobot_slotwm.nn.lslotformer import LSlotFormer, WorldModelConfig, temporal_position_encoding
+
+torch.set_num_threads(2)
+
+SLOT_DIM, TEXT_DIM = 16, 8
+
+
+def tiny_model(seed: int = 0, **overrides) -> LSlotFormer:
+    torch.manual_seed(seed)
+    sizes = dict(history=3, rollout=4, d_model=32, num_layers=2, num_heads=4, ff_dim=64)
+    sizes.update(overrides)
+    return LSlotFormer(WorldModelConfig(**sizes), slot_dim=SLOT_DIM, text_dim=TEXT_DIM).eval()
+
+
+def inputs(batch_size: int = 2, num_frames: int = 3, num_slots: int = 4, seed: int = 1):
+    generator = torch.Generator().manual_seed(seed)
+    history = torch.randn(batch_size, num_frames, num_slots, SLOT_DIM, generator=generator)
+    text = torch.randn(batch_size, TEXT_DIM, generator=generator)
+    return history, text
+
+
+def test_shapes():
+    model = tiny_model()
+    history, text = inputs()
+    assert model(history, text).shape == (2, 4, SLOT_DIM)
+    assert model.rollout(history, text).shape == (2, 4, 4, SLOT_DIM)
+    assert model.rollout(history, text, steps=2).shape == (2, 2, 4, SLOT_DIM)
+    assert model.loss(history, text, torch.randn(2, 5, 4, SLOT_DIM)).ndim == 0
+
+
+def test_positions_count_backwards_from_the_newest_frame():
+    encoding = temporal_position_encoding(3, 8)
+    position_zero = torch.tensor([0.0, 1.0] * 4)
+    assert torch.allclose(encoding[-1], position_zero)
+    assert not torch.allclose(encoding[0], position_zero)
+    assert torch.allclose(temporal_position_encoding(5, 8)[-3:], encoding)
+
+
+def test_equivariant_to_permuting_the_slots():
+    model = tiny_model()
+    history, text = inputs()
+    permutation = torch.tensor([2, 0, 3, 1])
+    with torch.no_grad():
+        predicted = model(history, text)
+        predicted_permuted = model(history[:, :, permutation], text)
+    assert torch.allclose(predicted_permuted, predicted[:, permutation], atol=1e-5)
+
+
+def test_depends_on_frame_order():
+    model = tiny_model()
+    history, text = inputs()
+    with torch.no_grad():
+        assert not torch.allclose(model(history, text), model(history.flip(1), text), atol=1e-4)
+
+
+def test_two_instructions_give_two_rollouts():
+    model = tiny_model()
+    history, text = inputs(batch_size=1)
+    with torch.no_grad():
+        first = model.rollout(history, text)
+        second = model.rollout(history, torch.randn(1, TEXT_DIM))
+    assert not torch.allclose(first, second, atol=1e-4)
+
+
+def test_rollout_feeds_its_predictions_back():
+    model = tiny_model()
+    history, text = inputs()
+    with torch.no_grad():
+        rolled = model.rollout(history, text, steps=3)
+        first = model(history, text)
+        second = model(torch.cat([history[:, 1:], first[:, None]], dim=1), text)
+        third = model(torch.cat([history[:, 2:], first[:, None], second[:, None]], dim=1), text)
+    assert torch.allclose(rolled, torch.stack([first, second, third], dim=1), atol=1e-6)
+
+
+def test_loss_is_the_papers_slot_loss():
+    model = tiny_model()
+    history, text = inputs()
+    future = torch.randn(2, 2, 4, SLOT_DIM)
+    with torch.no_grad():
+        predicted = model.rollout(history, text, steps=2)
+        expected = ((predicted - future) ** 2).sum(-1).mean()
+        assert torch.allclose(model.loss(history, text, future), expected)
+
+
+def test_bad_inputs_are_clear_errors():
+    model = tiny_model()
+    history, text = inputs()
+    with pytest.raises(ValueError, match=r"history of 3 frames \(WorldModelConfig.history\), got 5"):
+        model(torch.randn(2, 5, 4, SLOT_DIM), text)
+    with pytest.raises(ValueError, match=r"\(B, T, K, D=16\)"):
+        model(torch.randn(2, 3, 4, 7), text)
+    with pytest.raises(ValueError, match=r"text as \(B=2, Dt=8\)"):
+        model(history, torch.randn(2, 9))
+    with pytest.raises(ValueError, match="future as"):
+        model.loss(history, text, torch.randn(2, 4, 3, SLOT_DIM))
+    with pytest.raises(ValueError, match="divisible by num_heads"):
+        WorldModelConfig(d_model=30, num_heads=4)
+
+
+def test_slot_loss_falls_when_overfitting_a_tiny_batch():
+    """Slots that move at a constant velocity: the future is a function of the history."""
+    model = tiny_model().train()
+    generator = torch.Generator().manual_seed(5)
+    start, velocity = torch.randn(2, 1, 4, SLOT_DIM, generator=generator), torch.randn(2, 1, 4, SLOT_DIM, generator=generator)
+    trajectory = start + 0.3 * velocity * torch.arange(7.0)[None, :, None, None]
+    history, future = trajectory[:, :3], trajectory[:, 3:]
+    text = torch.randn(2, TEXT_DIM, generator=generator)
+    optimizer = torch.optim.Adam(model.parameters(), lr=2e-3)
+    losses = []
+    for _ in range(40):
+        loss = model.loss(history, text, future)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.3 * losses[0], losses
