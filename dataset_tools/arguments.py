@@ -3,8 +3,6 @@
 import argparse
 from pathlib import Path
 
-from lerobot.utils.constants import HF_LEROBOT_HOME
-
 from .writer import OutputTarget
 
 
@@ -58,5 +56,7 @@ def add_recording_arguments(
 
 
 def output_target(args: argparse.Namespace) -> OutputTarget:
+    from lerobot.utils.constants import HF_LEROBOT_HOME  # not at import time: see writer._lerobot_dataset_class
+
     root = args.root if args.root is not None else HF_LEROBOT_HOME / args.repo_id
     return OutputTarget(args.repo_id, Path(root))

@@ -34,9 +34,12 @@ def ordered_map[Item, Result](
         return
 
     in_flight_limit = 2 * workers
+    context = multiprocessing.get_context("forkserver")
+    # The fork server imports only the worker's module, not the main program (which may import torch).
+    context.set_forkserver_preload([function.__module__])
     pool = ProcessPoolExecutor(
         max_workers=workers,
-        mp_context=multiprocessing.get_context("forkserver"),
+        mp_context=context,
         initializer=initializer,
         initargs=initargs,
     )

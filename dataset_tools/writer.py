@@ -22,10 +22,12 @@ import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from typing import TYPE_CHECKING
 
 from .features import FPS, ROBOT_TYPE
+
+if TYPE_CHECKING:
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 PROGRESS_FILE = "progress.json"
 # Files LeRobot rewrites in place at every saved episode; all others are written once and never changed.
@@ -80,7 +82,7 @@ class ResumableDatasetWriter:
         self.work = work_folder(next(iter(self.outputs.values())).root)
         self.cursor = 0  # how many source items (records, attempts) were consumed so far
         self.episode_counts = dict.fromkeys(self.outputs, 0)
-        self._datasets: dict[str, LeRobotDataset] = {}
+        self._datasets: dict[str, "LeRobotDataset"] = {}
         self._checkpoint_index = 0
         self._episodes_since_checkpoint = 0
 
@@ -118,8 +120,8 @@ class ResumableDatasetWriter:
                 self._datasets[name] = self._create(name)
         return self
 
-    def _create(self, name: str) -> LeRobotDataset:
-        return LeRobotDataset.create(
+    def _create(self, name: str) -> "LeRobotDataset":
+        return _lerobot_dataset_class().create(
             repo_id=self.outputs[name].repo_id,
             fps=FPS,
             features=self.features,
@@ -226,13 +228,13 @@ class ResumableDatasetWriter:
         for name in self.outputs:
             self._datasets[name] = self._reopen(name)
 
-    def _reopen(self, name: str) -> LeRobotDataset:
+    def _reopen(self, name: str) -> "LeRobotDataset":
         """A finalized dataset accepts no more episodes: open it again for appending."""
         root = self._dataset_root(name)
         if self.episode_counts[name] == 0:  # LeRobot cannot resume a dataset without episodes
             shutil.rmtree(root, ignore_errors=True)
             return self._create(name)
-        return LeRobotDataset.resume(self.outputs[name].repo_id, root=root, video_backend=VIDEO_BACKEND)
+        return _lerobot_dataset_class().resume(self.outputs[name].repo_id, root=root, video_backend=VIDEO_BACKEND)
 
     # -- closing -----------------------------------------------------------------------------------
 
@@ -276,3 +278,11 @@ class ResumableDatasetWriter:
 def _remove_empty_folders(folder: Path) -> None:
     if folder.is_dir() and not any(p.is_file() for p in folder.rglob("*")):
         shutil.rmtree(folder)
+
+
+def _lerobot_dataset_class() -> type["LeRobotDataset"]:
+    """LeRobot (and torch, ~10 s) is imported when a dataset is first opened, not with this module:
+    worker processes re-import the main program, here the `slotwm-data` script, and should not pay it."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    return LeRobotDataset

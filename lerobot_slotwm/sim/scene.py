@@ -373,7 +373,11 @@ class LanguageTableScene:
     def render(self, height: int, width: int) -> np.ndarray:
         """The camera's image, uint8 (height, width, 3)."""
         rgba = self._camera_image(height, width, with_segmentation=False)[2]
-        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+        if not isinstance(rgba, np.ndarray):
+            # A PyBullet built without numpy returns a flat tuple of ints; bytes() reads it ~4x
+            # faster than np.asarray does.
+            rgba = np.frombuffer(bytes(rgba), dtype=np.uint8)
+        return np.ascontiguousarray(rgba.reshape(height, width, 4)[:, :, :3])
 
     def segmentation(self, height: int, width: int) -> np.ndarray:
         """Body id per pixel, int32 (height, width), -1 where no body is seen; see `segmentation_names`."""

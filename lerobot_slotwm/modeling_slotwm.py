@@ -1,0 +1,234 @@
+"""SlotWMPolicy: SAVi slots -> LSlotFormer rollout under the instruction -> action decoder, as a LeRobot policy.
+
+Training runs one stage at a time (see configuration_slotwm.py); the modules of the earlier stages are loaded from
+`init_from`, frozen and kept in eval mode. A checkpoint holds the modules of its stage and of the stages before it, so
+the action-decoder checkpoint alone is the whole policy.
+
+At inference (`select_action`) the policy sees one camera frame per step. It runs SAVi one step (predictor, then slot
+attention) from the slots it kept from the previous frame, keeps the last `world_model.history` slot frames (repeating
+the first at an episode start, as LeRobot pads training windows), rolls the world model forward under the
+instruction and decodes the action. `reset()` forgets all of that between episodes.
+"""
+
+import contextvars
+import json
+import os
+from pathlib import Path
+
+import torch
+from huggingface_hub import hf_hub_download
+from huggingface_hub.constants import CONFIG_NAME
+from lerobot.configs import PreTrainedConfig
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION
+from safetensors.torch import load_file
+from torch import Tensor, nn
+
+from lerobot_slotwm.configuration_slotwm import STAGES, SlotWMConfig
+from lerobot_slotwm.nn.action_decoder import ActionDecoder
+from lerobot_slotwm.nn.lslotformer import LSlotFormer
+from lerobot_slotwm.nn.savi import SAVi, SAViState
+from lerobot_slotwm.nn.text_encoder import FrozenTextEncoder
+
+WEIGHTS_NAME = "model.safetensors"
+
+# True while `from_pretrained` builds the policy: the weights then come from the checkpoint, not from init_from.
+_loading_pretrained = contextvars.ContextVar("slotwm_loading_pretrained", default=False)
+
+# The modules each stage's checkpoint holds, in training order.
+STAGE_MODULES = {"savi": ("savi",), "world_model": ("savi", "world_model"),
+                 "action_decoder": ("savi", "world_model", "action_decoder")}
+
+
+class SlotWMPolicy(PreTrainedPolicy):
+    config_class = SlotWMConfig
+    name = "slotwm"
+
+    def __init__(self, config: SlotWMConfig, dataset_stats=None, **kwargs):
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        self.savi = SAVi(config.savi)
+        self.text_encoder: FrozenTextEncoder | None = None
+        if config.stage != "savi":
+            self.text_encoder = FrozenTextEncoder(config.text_encoder)
+            self.world_model = LSlotFormer(config.world_model, config.savi.slot_dim, self.text_encoder.dim)
+        if config.stage == "action_decoder":
+            action_dim = config.action_feature.shape[0] if config.action_feature else 2
+            self.action_decoder = ActionDecoder(
+                config.action_decoder, config.savi.slot_dim, self.text_encoder.dim, action_dim, config.savi.num_slots
+            )
+        if config.stage != "savi" and not _loading_pretrained.get():
+            if config.init_from is None:
+                previous = STAGES[STAGES.index(config.stage) - 1]
+                raise ValueError(
+                    f"--policy.stage={config.stage} starts from a trained {previous}: pass its checkpoint with "
+                    f"--policy.init_from=<outputs/.../checkpoints/last/pretrained_model or a hub id>"
+                )
+            self._load_previous_stage(config.init_from)
+        for module in self.frozen_modules():
+            module.requires_grad_(False)
+        self.train()
+        self.reset()
+
+    @classmethod
+    def from_pretrained(cls, *args, **kwargs):
+        """LeRobot's loader, strict by default: a checkpoint must hold every module of its stage."""
+        kwargs.setdefault("strict", True)
+        token = _loading_pretrained.set(True)
+        try:
+            return super().from_pretrained(*args, **kwargs)
+        finally:
+            _loading_pretrained.reset(token)
+
+    # --- stages -----------------------------------------------------------------------------------------------------
+
+    def trained_module(self) -> nn.Module:
+        return getattr(self, self.config.stage)
+
+    def frozen_modules(self) -> list[nn.Module]:
+        return [getattr(self, name) for name in STAGE_MODULES[self.config.stage][:-1]]
+
+    def train(self, mode: bool = True):
+        """LeRobot calls train() every step: the frozen modules stay in eval mode whatever it asks."""
+        super().train(mode)
+        for module in self.frozen_modules():
+            module.eval()
+        return self
+
+    def get_optim_params(self):
+        return self.trained_module().parameters()
+
+    def _load_previous_stage(self, init_from: str) -> None:
+        """Copy the trained modules of an earlier stage's checkpoint, after checking it fits this config."""
+        folder = Path(init_from)
+        if folder.is_dir():
+            config_file, weights_file = folder / CONFIG_NAME, folder / WEIGHTS_NAME
+            for path in (config_file, weights_file):
+                if not path.is_file():
+                    raise FileNotFoundError(f"--policy.init_from={init_from}: {path} is missing (not a policy checkpoint)")
+        else:
+            config_file = Path(hf_hub_download(init_from, CONFIG_NAME))
+            weights_file = Path(hf_hub_download(init_from, WEIGHTS_NAME))
+        raw = json.loads(config_file.read_text())
+        if raw.get("type") != "slotwm":
+            raise ValueError(f"--policy.init_from={init_from} is a {raw.get('type')!r} checkpoint, not a slotwm one")
+        previous = PreTrainedConfig.from_pretrained(os.fspath(config_file.parent))
+        needed = STAGE_MODULES[self.config.stage][:-1]
+        if not set(needed) <= set(STAGE_MODULES[previous.stage]):
+            raise ValueError(
+                f"--policy.init_from={init_from} is a stage {previous.stage!r} checkpoint, which has no trained "
+                f"{needed[-1]}; --policy.stage={self.config.stage} needs the checkpoint of stage {needed[-1]!r}"
+            )
+        mismatches = [
+            f"--policy.{sub}.{name}={value!r} (checkpoint) vs {getattr(getattr(self.config, sub), name)!r} (here)"
+            for sub in needed
+            for name, value in vars(getattr(previous, sub)).items()
+            if getattr(getattr(self.config, sub), name) != value
+        ]
+        if "world_model" in needed and previous.text_encoder != self.config.text_encoder:
+            mismatches.append(f"--policy.text_encoder={previous.text_encoder!r} (checkpoint) vs {self.config.text_encoder!r}")
+        if mismatches:
+            raise ValueError(
+                f"--policy.init_from={init_from} was trained with other sizes than this config; pass the "
+                f"checkpoint's values: " + "; ".join(mismatches)
+            )
+        state = load_file(os.fspath(weights_file))
+        for name in needed:
+            prefix = f"{name}."
+            getattr(self, name).load_state_dict({k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)})
+
+    # --- training ---------------------------------------------------------------------------------------------------
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        if self.config.stage == "savi":
+            return self._savi_loss(batch)
+        if self.config.stage == "world_model":
+            return self._world_model_loss(batch)
+        return self._action_decoder_loss(batch)
+
+    def _savi_loss(self, batch):
+        video = batch[self.config.image_key] * 2 - 1  # (B, clip_len, 3, H, W)
+        out = self.savi(video)
+        per_frame = (out["recon"] - video).pow(2).mean(dim=(2, 3, 4))
+        loss = _masked_mean(per_frame, batch.get(f"{self.config.image_key}_is_pad"))
+        return loss, {"recon_mse": loss.item()}
+
+    def _world_model_loss(self, batch):
+        slots = batch[self.config.slots_key]  # (B, history + rollout, K, D)
+        history_len = self.config.world_model.history
+        history, future = slots[:, :history_len], slots[:, history_len:]
+        predicted = self.world_model.rollout(history, self._embed(batch["task"]), future.shape[1])
+        per_frame = (predicted - future).pow(2).sum(dim=-1).mean(dim=-1)  # the paper's L_slot, per (B, L)
+        is_pad = batch.get(f"{self.config.slots_key}_is_pad")
+        loss = _masked_mean(per_frame, None if is_pad is None else is_pad[:, history_len:])
+        return loss, {"slot_loss": loss.item(), "slot_loss_last_step": per_frame[:, -1].mean().item()}
+
+    def _action_decoder_loss(self, batch):
+        predicted = self._decode_action(batch[self.config.slots_key], batch["task"])
+        target = batch[ACTION][:, 0]
+        per_sample = (predicted - target).pow(2).mean(dim=-1)
+        is_pad = batch.get(f"{ACTION}_is_pad")
+        loss = _masked_mean(per_sample, None if is_pad is None else is_pad[:, 0])
+        return loss, {"action_mse": loss.item()}
+
+    # --- inference --------------------------------------------------------------------------------------------------
+
+    def reset(self):
+        self._savi_state: SAViState | None = None
+        self._slot_history: list[Tensor] = []
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """One camera frame per env -> (B, 1, action_dim); advances the policy's slot memory by one step."""
+        if self.config.stage != "action_decoder":
+            raise RuntimeError(
+                f"This is a stage {self.config.stage!r} checkpoint: only the action_decoder stage's checkpoint "
+                f"can act. Train the remaining stages with --policy.init_from=<this checkpoint>"
+            )
+        frame = batch[self.config.image_key]
+        size = self.config.savi.image_size
+        if tuple(frame.shape[-2:]) != (size, size):
+            raise ValueError(
+                f"This policy's SAVi was trained on {size}x{size} frames, got {tuple(frame.shape[-2:])} from "
+                f"{self.config.image_key!r}; render the env at that size "
+                f"(--env.observation_height={size} --env.observation_width={size})"
+            )
+        if self._savi_state is None:
+            self._savi_state = self.savi.initial_state(frame.shape[0])
+        slots, _, self._savi_state = self.savi.step(frame * 2 - 1, self._savi_state)
+        history_len = self.config.world_model.history
+        if not self._slot_history:
+            self._slot_history = [slots] * history_len
+        self._slot_history = self._slot_history[1:] + [slots]
+        return self._decode_action(torch.stack(self._slot_history, dim=1), batch["task"])[:, None]
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        return self.predict_action_chunk(batch)[:, 0]
+
+    # --- shared -----------------------------------------------------------------------------------------------------
+
+    def _embed(self, instructions: list[str]) -> Tensor:
+        device = next(self.parameters()).device
+        if self.text_encoder.device != device:
+            self.text_encoder.to(device)
+        return self.text_encoder.encode(list(instructions))
+
+    def _decode_action(self, history: Tensor, instructions: list[str]) -> Tensor:
+        """Slots of the last `history` frames (B, T, K, D) -> action (B, action_dim), through the world model."""
+        config = self.config.action_decoder
+        text = self._embed(instructions)
+        frames = [history[:, history.shape[1] - 1 - config.num_past:]]
+        if config.num_future > 0:
+            with torch.no_grad():
+                frames.append(self.world_model.rollout(history, text, config.num_future))
+        return self.action_decoder(torch.cat(frames, dim=1), text if config.use_instruction else None)
+
+
+def _masked_mean(values: Tensor, is_pad: Tensor | None) -> Tensor:
+    """Mean over the entries LeRobot did not pad (windows that run past an episode's end)."""
+    if is_pad is None:
+        return values.mean()
+    valid = (~is_pad).to(values.dtype)
+    return (values * valid).sum() / valid.sum().clamp(min=1.0)
