@@ -96,7 +96,7 @@ def main():
     torch.manual_seed(0)
     device = torch.device(args.device)
     print(f"device={device} threads={args.threads} batch={args.batch} iterations={args.iterations} torch={torch.__version__}")
-    print(f"{'size':6} {'model':14} {'params':>9} {'batch':>6} {'fwd s/it':>9} {'fwd+bwd s/it':>13} {'per s (fwd+bwd)':>18}")
+    print(f"{'size':6} {'model':14} {'params':>9} {'items':>6} {'fwd s/it':>9} {'fwd+bwd s/it':>13} {'per s (fwd+bwd)':>18}")
     for size in args.sizes:
         for name, module, step, samples, unit in benchmarks(size, BATCHES[args.batch], device):
             parameters = sum(parameter.numel() for parameter in module.parameters())

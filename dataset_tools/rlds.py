@@ -148,7 +148,8 @@ def check_features(leaves: dict[str, FeatureNode], path: Path) -> None:
     """Raise RLDSFormatError naming the first feature that is missing or has the wrong kind, dtype or shape."""
     for key, (kind, dtype, shape) in EXPECTED_STEP_FEATURES.items():
         if key not in leaves:
-            close = difflib.get_close_matches(key, leaves, n=1)
+            unexpected = [name for name in leaves if name not in EXPECTED_STEP_FEATURES]
+            close = difflib.get_close_matches(key, unexpected, n=1)
             hint = f" (did you mean '{close[0]}'?)" if close else ""
             raise RLDSFormatError(
                 f"{path}: feature '{key}' is missing{hint}; features found: {', '.join(sorted(leaves))}."

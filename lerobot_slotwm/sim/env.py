@@ -116,9 +116,7 @@ class LanguageTableEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         options = dict(options or {})
-        unknown = sorted(set(options) - {"layout", "goal"})
-        if unknown:
-            raise ValueError(f"Unknown reset options {unknown}; valid options: 'layout', 'goal'")
+        # Only "layout" and "goal" mean something here; other callers' options (lerobot-eval passes its own) are ignored.
         goal = options.get("goal")
         if goal is not None:
             self._check_goal(goal)

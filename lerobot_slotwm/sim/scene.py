@@ -9,10 +9,12 @@ Frames: metres, +x away from the robot base, +y to the camera's right, z up; the
 at z = 0 and the collision floor 1 mm below it, as in the original.
 """
 
+import functools
+import weakref
+
 import numpy as np
 import pybullet
 import pybullet_data
-from pybullet_utils import bullet_client
 
 from lerobot_slotwm.sim import blocks
 
@@ -21,6 +23,12 @@ BOARD_CENTRE = (0.35, 0.0, 0.0)
 BOARD_SIZE = (0.4572, 0.6096)
 BOARD_RGBA = (0.2, 0.2, 0.2, 1.0)
 FLOOR_Z = -0.001
+FLOOR_URDF = "plane.urdf"
+FLOOR_TEXTURE = "checker_blue.png"  # plane.urdf's own texture, 2 m per repeat
+# The part of the floor the camera can see around the board (its view meets the floor between
+# x = 0.026 and 0.6, |y| < 0.52), with a margin.
+VISIBLE_FLOOR_LOW = (-0.05, -0.65)
+VISIBLE_FLOOR_HIGH = (0.75, 0.65)
 FLOOR_LATERAL_FRICTION = 1.0
 GRAVITY = -9.8
 PHYSICS_TIME_STEP = 1.0 / 240.0
@@ -59,6 +67,30 @@ BACKGROUND, FLOOR, BOARD, ARM = "background", "floor", "board", "arm"
 
 # Objects not on the table wait here, far outside the camera's view, resting on the floor.
 _PARKING_XY = (-3.0, 3.0)
+
+
+class PrivateClient:
+    """PyBullet's functions bound to one private physics server in DIRECT mode.
+
+    `client.loadURDF(...)` is `pybullet.loadURDF(..., physicsClientId=client.id)`, as with
+    pybullet_utils' BulletClient, but the server is shut down by a finalizer, which (unlike
+    BulletClient's destructor) stays quiet when the interpreter exits with envs still open.
+    """
+
+    def __init__(self):
+        self.id = pybullet.connect(pybullet.DIRECT)
+        self._finalizer = weakref.finalize(self, pybullet.disconnect, physicsClientId=self.id)
+
+    def __getattr__(self, name: str):
+        attribute = getattr(pybullet, name)
+        if not callable(attribute):
+            return attribute
+        bound = functools.partial(attribute, physicsClientId=self.id)
+        setattr(self, name, bound)  # found directly next time, without __getattr__
+        return bound
+
+    def disconnect(self) -> None:
+        self._finalizer()
 
 
 def camera_rotation() -> np.ndarray:
@@ -123,7 +155,7 @@ class LanguageTableScene:
     def __init__(self, block_names: tuple[str, ...], with_pole: bool):
         self.block_names = tuple(block_names)
         self.object_names = self.block_names + ((blocks.POLE_NAME,) if with_pole else ())
-        self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        self.client = PrivateClient()
         self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
         self.client.setGravity(0, 0, GRAVITY)
         self.client.setTimeStep(PHYSICS_TIME_STEP)
@@ -137,11 +169,17 @@ class LanguageTableScene:
         self._robot_id, self._arm_joints = self._load_robot()
         self._pusher_id = self._attach_pusher()
         self._board_id = self._create_board()
-        self._floor_id = self.client.loadURDF("plane.urdf", basePosition=(0, 0, FLOOR_Z))
+        self._visible_floor_id = self._create_visible_floor()
+        self._floor_id = self.client.loadURDF(FLOOR_URDF, basePosition=(0, 0, FLOOR_Z))
         self.client.changeDynamics(self._floor_id, -1, lateralFriction=FLOOR_LATERAL_FRICTION)
+        # plane.urdf's visual is two 200 m triangles that TinyRenderer scans over the whole image
+        # (~7 ms a frame at 320 x 180, most of it under the board); `_visible_floor_id` draws the
+        # same texture only where the floor can be seen, so the plane's own visual is switched off.
+        self.client.changeVisualShape(self._floor_id, -1, rgbaColor=(1, 1, 1, 0))
         self.segmentation_names = {
             -1: BACKGROUND,
             self._floor_id: FLOOR,
+            self._visible_floor_id: FLOOR,
             self._board_id: BOARD,
             self._robot_id: ARM,
             self._pusher_id: ARM,
@@ -165,6 +203,34 @@ class LanguageTableScene:
         x, y, _ = BOARD_CENTRE
         # Visual only: its top face is the board surface at z = 0; the floor below does the colliding.
         return self.client.createMultiBody(baseMass=0, baseVisualShapeIndex=visual, basePosition=(x, y, -0.0005))
+
+    def _create_visible_floor(self) -> int:
+        """The floor around the board, as four textured rectangles at the floor's height.
+
+        Texture coordinates are plane.urdf's (u = (x + 100) / 2, v = (y + 100) / 2), so the checker
+        tiles lie where they do on the plane.
+        """
+        (x0, y0), (x3, y3) = VISIBLE_FLOOR_LOW, VISIBLE_FLOOR_HIGH
+        x1, x2 = BOARD_CENTRE[0] - BOARD_SIZE[0] / 2, BOARD_CENTRE[0] + BOARD_SIZE[0] / 2
+        y1, y2 = BOARD_CENTRE[1] - BOARD_SIZE[1] / 2, BOARD_CENTRE[1] + BOARD_SIZE[1] / 2
+        rectangles = [(x0, x1, y0, y3), (x2, x3, y0, y3), (x1, x2, y0, y1), (x1, x2, y2, y3)]
+        vertices, indices = [], []
+        for low_x, high_x, low_y, high_y in rectangles:
+            base = len(vertices)
+            vertices += [(low_x, low_y, 0.0), (high_x, low_y, 0.0), (high_x, high_y, 0.0), (low_x, high_y, 0.0)]
+            indices += [base, base + 1, base + 2, base, base + 2, base + 3]  # counter-clockwise from above
+        visual = self.client.createVisualShape(
+            pybullet.GEOM_MESH,
+            vertices=vertices,
+            indices=indices,
+            normals=[(0.0, 0.0, 1.0)] * len(vertices),
+            uvs=[((x + 100) / 2, (y + 100) / 2) for x, y, _ in vertices],
+            rgbaColor=(1, 1, 1, 1),
+        )
+        floor_id = self.client.createMultiBody(baseMass=0, baseVisualShapeIndex=visual, basePosition=(0, 0, FLOOR_Z))
+        texture = self.client.loadTexture(FLOOR_TEXTURE)
+        self.client.changeVisualShape(floor_id, -1, textureUniqueId=texture)
+        return floor_id
 
     def _load_robot(self) -> tuple[int, list[int]]:
         robot_id = self.client.loadURDF(ROBOT_URDF, basePosition=(0, 0, 0), useFixedBase=True)

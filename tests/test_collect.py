@@ -1,0 +1,147 @@
+"""`collect`: scripted-oracle episodes from our simulator -> LeRobotDataset, loaded back and replayed."""
+
+import numpy as np
+import pytest
+
+from dataset_tools import writer as writer_module
+from dataset_tools.cli import main
+from dataset_tools.collect import collect
+from dataset_tools.rollout import run_oracle_episode
+from dataset_tools.writer import OutputTarget, work_folder
+
+SIZE = (48, 64)
+
+
+def load(root, **kwargs):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    return LeRobotDataset("test/oracle", root=root, **kwargs)
+
+
+def episode_column(dataset, episode_index, key):
+    start = dataset.meta.episodes[episode_index]["dataset_from_index"]
+    stop = dataset.meta.episodes[episode_index]["dataset_to_index"]
+    return np.stack([np.asarray(v) for v in dataset.hf_dataset[start:stop][key]])
+
+
+@pytest.fixture(scope="module")
+def oracle_dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("collect") / "oracle"
+    summary = collect(
+        OutputTarget("test/oracle", root), episodes=3, seed=10, image_size=SIZE, workers=0, use_videos=False
+    )
+    return root, summary
+
+
+def test_collected_episodes_load_with_lerobot_and_carry_their_seed(oracle_dataset):
+    root, summary = oracle_dataset
+    assert summary["episodes"] == 3 and summary["attempts"] >= 3
+    dataset = load(root, delta_timestamps={"action": [0.0, 0.1], "observation.images.rgb": [-0.1, 0.0]})
+    assert dataset.meta.total_episodes == 3 and dataset.meta.fps == 10
+    seeds = [int(episode_column(dataset, e, "episode_seed")[0]) for e in range(3)]
+    assert seeds == sorted(seeds) and all(10 <= s < 10 + summary["attempts"] for s in seeds)
+    for e in range(3):
+        assert len(set(episode_column(dataset, e, "episode_seed").tolist())) == 1  # one seed per episode
+    item = dataset[0]
+    assert item["observation.images.rgb"].shape == (2, 3, *SIZE)
+    assert item["observation.state"].shape == (4,) and item["action"].shape == (2, 2)
+    assert item["task"] and item["task"] == dataset[1]["task"]
+    actions = np.concatenate([episode_column(dataset, e, "action") for e in range(3)])
+    assert np.abs(actions).max() <= 0.1 and np.abs(actions).max() > 0.005  # the oracle moves, within bounds
+
+
+def test_an_episode_replays_from_its_recorded_seed(oracle_dataset):
+    from lerobot_slotwm.sim.env import LanguageTableEnv
+    from lerobot_slotwm.sim.oracle import ScriptedOracle
+
+    root, _ = oracle_dataset
+    dataset = load(root)
+    episode_index = 1
+    seed = int(episode_column(dataset, episode_index, "episode_seed")[0])
+    recorded_actions = episode_column(dataset, episode_index, "action")
+    recorded_states = episode_column(dataset, episode_index, "observation.state")
+
+    env = LanguageTableEnv(task="block2block", blocks="4", render_height=SIZE[0], render_width=SIZE[1])
+    replay = run_oracle_episode(env, ScriptedOracle(env), seed)
+    env.close()
+    assert replay.success
+    assert replay.instruction == dataset[int(dataset.meta.episodes[episode_index]["dataset_from_index"])]["task"]
+    np.testing.assert_allclose(replay.actions, recorded_actions, atol=1e-7)
+    np.testing.assert_allclose(replay.states, recorded_states, atol=1e-7)
+
+
+def test_worker_processes_give_the_same_episodes(tmp_path, oracle_dataset):
+    root, _ = oracle_dataset
+    in_process = load(root)
+    parallel_root = tmp_path / "parallel"
+    collect(OutputTarget("test/oracle", parallel_root), episodes=2, seed=10, image_size=SIZE, workers=2)
+    parallel = load(parallel_root)
+    assert parallel.meta.video_keys == ["observation.images.rgb"]
+    for e in range(2):
+        np.testing.assert_array_equal(episode_column(parallel, e, "action"), episode_column(in_process, e, "action"))
+        assert episode_column(parallel, e, "episode_seed")[0] == episode_column(in_process, e, "episode_seed")[0]
+
+
+def test_failures_are_dropped_unless_kept(tmp_path):
+    # One step is never enough for the oracle, so every attempt fails.
+    root = tmp_path / "failed"
+    with pytest.raises(ValueError, match="no episode was written"):
+        collect(OutputTarget("test/oracle", root), episodes=1, image_size=SIZE, max_steps=1, workers=0, use_videos=False)
+    assert not root.exists() and not work_folder(root).exists()
+
+    kept_root = tmp_path / "kept"
+    summary = collect(
+        OutputTarget("test/oracle", kept_root),
+        episodes=2,
+        image_size=SIZE,
+        max_steps=2,
+        keep_failures=True,
+        workers=0,
+        use_videos=False,
+    )
+    assert summary == {"episodes": 2, "attempts": 2}
+    dataset = load(kept_root)
+    assert [dataset.meta.episodes[e]["length"] for e in range(2)] == [2, 2]
+
+
+def test_interrupted_collection_resumes(tmp_path, monkeypatch):
+    root = tmp_path / "resumed"
+    settings = dict(image_size=SIZE, max_steps=2, keep_failures=True, workers=0, use_videos=False, checkpoint_every=2)
+    original_add = writer_module.ResumableDatasetWriter.add_episode
+    calls = {"n": 0}
+
+    def add_then_die(self, name, frames):
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        calls["n"] += 1
+        original_add(self, name, frames)
+
+    monkeypatch.setattr(writer_module.ResumableDatasetWriter, "add_episode", add_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        collect(OutputTarget("test/oracle", root), episodes=4, **settings)
+    monkeypatch.setattr(writer_module.ResumableDatasetWriter, "add_episode", original_add)
+    summary = collect(OutputTarget("test/oracle", root), episodes=4, resume=True, **settings)
+    assert summary == {"episodes": 4, "attempts": 4}
+    dataset = load(root)
+    seeds = [int(episode_column(dataset, e, "episode_seed")[0]) for e in range(4)]
+    assert seeds == [0, 1, 2, 3]
+
+
+def test_bad_flags_are_refused_with_the_valid_values(tmp_path, capsys):
+    with pytest.raises(ValueError, match=r"--task 'block2nowhere' is not a task family; valid: block2block, "):
+        collect(OutputTarget("t/x", tmp_path / "a"), task="block2nowhere")
+    with pytest.raises(ValueError, match=r"--blocks '9' is not a block set; valid: 4, 4-unseen, 8"):
+        collect(OutputTarget("t/x", tmp_path / "a"), blocks="9")
+    existing = tmp_path / "existing"
+    existing.mkdir()
+    with pytest.raises(FileExistsError, match="output already exists"):
+        collect(OutputTarget("t/x", existing), episodes=1, workers=0)
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["collect", "--help"])
+    assert exit_info.value.code == 0
+    help_text = capsys.readouterr().out
+    for flag in ("--task", "--blocks", "--episodes", "--seed", "--image-size", "--workers", "--keep-failures"):
+        assert flag in help_text
+    assert main(["collect", "--repo-id", "t/x", "--root", str(tmp_path / "b"), "--task", "nope"]) == 1
+    assert "valid: block2block" in capsys.readouterr().err

@@ -1,0 +1,96 @@
+"""`lerobot-eval --env.type=language_table` with a real LeRobot policy (ACT, random weights, no downloads).
+
+Runs LeRobot's own eval entry point as a user would, with the synchronous and the asynchronous vector env (the
+latter builds each env in a forkserver worker, which must find our simulator without a gym registration).
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.policies.act.configuration_act import ACTConfig
+from lerobot.policies.act.modeling_act import ACTPolicy
+from lerobot.policies.act.processor_act import make_act_pre_post_processors
+
+from lerobot_slotwm.env_config import LanguageTableEnvConfig
+
+SIZE = 64
+
+
+@pytest.fixture(scope="module")
+def act_checkpoint(tmp_path_factory):
+    """A small ACT saved like a lerobot-train checkpoint (config, weights, processors)."""
+    folder = tmp_path_factory.mktemp("act") / "pretrained_model"
+    config = ACTConfig(
+        device="cpu",
+        pretrained_backbone_weights=None,
+        dim_model=64,
+        dim_feedforward=128,
+        n_encoder_layers=1,
+        n_vae_encoder_layers=1,
+        chunk_size=5,
+        n_action_steps=5,
+        input_features={
+            "observation.images.rgb": PolicyFeature(type=FeatureType.VISUAL, shape=(3, SIZE, SIZE)),
+            "observation.state": PolicyFeature(type=FeatureType.STATE, shape=(4,)),
+        },
+        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(2,))},
+        push_to_hub=False,
+    )
+    policy = ACTPolicy(config)
+    policy.save_pretrained(folder)
+    for processor in make_act_pre_post_processors(config, dataset_stats=None):
+        processor.save_pretrained(folder)
+    return folder
+
+
+def run_lerobot_eval(checkpoint, output_dir, *extra):
+    command = [
+        os.path.join(os.path.dirname(sys.executable), "lerobot-eval"),
+        f"--policy.path={checkpoint}",
+        "--policy.device=cpu",
+        "--env.type=language_table",
+        "--env.task=block2block",
+        f"--env.observation_height={SIZE}",
+        f"--env.observation_width={SIZE}",
+        "--env.episode_length=4",
+        "--eval.n_episodes=2",
+        "--eval.batch_size=2",
+        f"--output_dir={output_dir}",
+        *extra,
+    ]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl"}
+    result = subprocess.run(command, capture_output=True, text=True, timeout=400, env=env)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-5000:]
+    return json.loads((output_dir / "eval_info.json").read_text())
+
+
+@pytest.mark.parametrize("use_async", [False, True], ids=["sync", "async"])
+def test_lerobot_eval_runs_act_on_language_table(act_checkpoint, tmp_path, use_async):
+    info = run_lerobot_eval(act_checkpoint, tmp_path / "eval", f"--eval.use_async_envs={str(use_async).lower()}")
+    overall = info["overall"]
+    assert overall["n_episodes"] == 2
+    # 4 steps of a random policy cannot push a block 6+ cm onto another: both episodes fail.
+    assert overall["pc_success"] == 0.0
+    assert info["per_group"]["language_table"]["n_episodes"] == 2
+    # lerobot-eval renders videos through env.render(): they must exist.
+    assert overall["video_paths"] and all(os.path.getsize(path) > 0 for path in overall["video_paths"])
+
+
+def test_env_config_rejects_unknown_task_and_block_set():
+    with pytest.raises(ValueError, match="block2block"):
+        LanguageTableEnvConfig(task="block2nowhere")
+    with pytest.raises(ValueError, match="'4'"):
+        LanguageTableEnvConfig(blocks="17")
+
+
+def test_env_config_features_match_what_lerobot_maps():
+    from lerobot.envs.utils import env_to_policy_features
+
+    features = env_to_policy_features(LanguageTableEnvConfig(observation_height=96, observation_width=128))
+    assert features["observation.images.rgb"].shape == (3, 96, 128)
+    assert features["observation.state"].shape == (4,)
+    assert features["action"].shape == (2,)

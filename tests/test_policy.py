@@ -1,0 +1,198 @@
+"""The slotwm policy's three stages, checkpoints and inference on synthetic batches (tiny sizes, no dataset)."""
+
+import pytest
+import torch
+from lerobot.configs import FeatureType, PolicyFeature
+
+from lerobot_slotwm.configuration_slotwm import SlotWMConfig
+from lerobot_slotwm.modeling_slotwm import SlotWMPolicy
+from lerobot_slotwm.nn.action_decoder import ActionDecoderConfig
+from lerobot_slotwm.nn.lslotformer import WorldModelConfig
+from lerobot_slotwm.nn.savi import SAViConfig
+
+SIZE, SLOTS, SLOT_DIM, HISTORY, ROLLOUT = 16, 3, 16, 3, 2
+INSTRUCTIONS = ["push the red moon to the blue cube", "slide the star next to the pentagon"]
+
+
+def tiny_savi(**overrides):
+    sizes = dict(
+        num_slots=SLOTS, slot_dim=SLOT_DIM, image_size=SIZE, encoder_channels=8, encoder_mlp_dim=16, slot_mlp_dim=32,
+        init_mlp_dim=32, predictor_num_heads=2, predictor_ff_dim=32, predictor_lstm_dim=16, decoder_channels=8,
+        clip_len=3,
+    )  # fmt: skip
+    return SAViConfig(**{**sizes, **overrides})
+
+
+def make_config(stage, text_encoder, init_from=None, savi=None, features=None):
+    image = PolicyFeature(type=FeatureType.VISUAL, shape=(3, SIZE, SIZE))
+    slots = PolicyFeature(type=FeatureType.STATE, shape=(SLOTS, SLOT_DIM))
+    inputs = features or ({"observation.images.rgb": image} if stage == "savi" else {"observation.slots": slots})
+    return SlotWMConfig(
+        device="cpu",
+        stage=stage,
+        init_from=None if init_from is None else str(init_from),
+        text_encoder=text_encoder,
+        savi=savi or tiny_savi(),
+        world_model=WorldModelConfig(history=HISTORY, rollout=ROLLOUT, d_model=16, num_layers=1, num_heads=2, ff_dim=32),
+        action_decoder=ActionDecoderConfig(num_future=ROLLOUT, num_layers=1, num_heads=2, ff_dim=16),
+        input_features=inputs,
+        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(2,))},
+        push_to_hub=False,
+    )
+
+
+def savi_batch(batch_size=2):
+    """Clips of a grey board with a coloured square moving one pixel per frame: something slots can reconstruct."""
+    video = torch.full((batch_size, 3, 3, SIZE, SIZE), 0.2)
+    for sample in range(batch_size):
+        for frame in range(3):
+            top, left = 3 + 2 * sample, 4 + frame
+            video[sample, frame, :, top : top + 5, left : left + 5] = torch.tensor([1.0, 0.4, 0.4])[:, None, None]
+    return {"observation.images.rgb": video, "task": INSTRUCTIONS[:batch_size]}
+
+
+def slots_batch(frames, batch_size=2):
+    generator = torch.Generator().manual_seed(1)
+    return {
+        "observation.slots": torch.randn(batch_size, frames, SLOTS, SLOT_DIM, generator=generator),
+        "action": torch.randn(batch_size, 1, 2, generator=generator),
+        "task": INSTRUCTIONS[:batch_size],
+    }
+
+
+def overfit(policy, batch, steps=40, lr=3e-3):
+    optimizer = torch.optim.Adam(policy.get_optim_params(), lr=lr)
+    losses = []
+    for _ in range(steps):
+        policy.train()
+        loss, _ = policy.forward(batch)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    return losses
+
+
+@pytest.fixture(scope="module")
+def stage_checkpoints(tmp_path_factory, tiny_t5):
+    """Train each stage a few steps on a tiny batch and save it, each stage starting from the previous one."""
+    torch.manual_seed(0)
+    root = tmp_path_factory.mktemp("stages")
+    losses = {}
+    savi = SlotWMPolicy(make_config("savi", tiny_t5))
+    losses["savi"] = overfit(savi, savi_batch())
+    savi.save_pretrained(root / "savi")
+    world_model = SlotWMPolicy(make_config("world_model", tiny_t5, init_from=root / "savi"))
+    losses["world_model"] = overfit(world_model, slots_batch(HISTORY + ROLLOUT))
+    world_model.save_pretrained(root / "world_model")
+    decoder = SlotWMPolicy(make_config("action_decoder", tiny_t5, init_from=root / "world_model"))
+    losses["action_decoder"] = overfit(decoder, slots_batch(HISTORY))
+    decoder.save_pretrained(root / "action_decoder")
+    return root, losses, {"savi": savi, "world_model": world_model, "action_decoder": decoder}
+
+
+@pytest.mark.parametrize("stage", ["savi", "world_model", "action_decoder"])
+def test_each_stage_loss_falls_on_a_tiny_batch(stage_checkpoints, stage):
+    _, losses, _ = stage_checkpoints
+    assert losses[stage][-1] < 0.7 * losses[stage][0], losses[stage]
+
+
+def test_later_stages_start_from_the_previous_checkpoint_and_keep_it_frozen(stage_checkpoints):
+    _, _, policies = stage_checkpoints
+    savi, world_model, decoder = policies["savi"], policies["world_model"], policies["action_decoder"]
+    for name, tensor in savi.savi.state_dict().items():
+        assert torch.equal(world_model.savi.state_dict()[name], tensor), name
+        assert torch.equal(decoder.savi.state_dict()[name], tensor), name
+    for name, tensor in world_model.world_model.state_dict().items():
+        assert torch.equal(decoder.world_model.state_dict()[name], tensor), name
+    decoder.train()
+    assert decoder.action_decoder.training and not decoder.savi.training and not decoder.world_model.training
+    optimised = {id(p) for p in decoder.get_optim_params()}
+    assert optimised == {id(p) for p in decoder.action_decoder.parameters()}
+    assert not any(p.requires_grad for p in decoder.world_model.parameters())
+
+
+def test_checkpoint_holds_no_text_encoder_weights(stage_checkpoints):
+    from safetensors.torch import load_file
+
+    root, _, _ = stage_checkpoints
+    keys = load_file(root / "action_decoder" / "model.safetensors").keys()
+    assert {key.split(".")[0] for key in keys} == {"savi", "world_model", "action_decoder"}
+
+
+def test_saved_policy_acts_identically_after_loading_and_reset_clears_memory(stage_checkpoints):
+    root, _, policies = stage_checkpoints
+    original = policies["action_decoder"].eval()
+    loaded = SlotWMPolicy.from_pretrained(root / "action_decoder")
+    generator = torch.Generator().manual_seed(3)
+    frames = [torch.rand(2, 3, SIZE, SIZE, generator=generator) for _ in range(4)]
+
+    def act(policy):
+        policy.reset()
+        return torch.stack([policy.select_action({"observation.images.rgb": f, "task": INSTRUCTIONS}) for f in frames])
+
+    actions = act(original)
+    assert actions.shape == (4, 2, 2)
+    assert torch.equal(actions, act(loaded))
+    # Without reset the policy remembers the last frames, so the same first frame gives another action.
+    remembered = loaded.select_action({"observation.images.rgb": frames[0], "task": INSTRUCTIONS})
+    assert not torch.allclose(remembered, actions[0])
+    loaded.reset()
+    assert torch.equal(loaded.select_action({"observation.images.rgb": frames[0], "task": INSTRUCTIONS}), actions[0])
+
+
+def test_the_instruction_changes_the_action(stage_checkpoints):
+    _, _, policies = stage_checkpoints
+    policy = policies["action_decoder"].eval()
+    frame = torch.rand(1, 3, SIZE, SIZE, generator=torch.Generator().manual_seed(4))
+    actions = []
+    for instruction in INSTRUCTIONS:
+        policy.reset()
+        actions.append(policy.select_action({"observation.images.rgb": frame, "task": [instruction]}))
+    assert not torch.allclose(actions[0], actions[1])
+
+
+def test_init_from_a_checkpoint_of_the_wrong_stage_is_refused(stage_checkpoints, tiny_t5):
+    root, _, _ = stage_checkpoints
+    with pytest.raises(ValueError, match="stage 'savi' checkpoint.*needs the checkpoint of stage 'world_model'"):
+        SlotWMPolicy(make_config("action_decoder", tiny_t5, init_from=root / "savi"))
+    with pytest.raises(ValueError, match="--policy.init_from"):
+        SlotWMPolicy(make_config("world_model", tiny_t5))
+
+
+def test_init_from_a_checkpoint_with_other_slot_sizes_is_refused(stage_checkpoints, tiny_t5):
+    root, _, _ = stage_checkpoints
+    features = {"observation.slots": PolicyFeature(type=FeatureType.STATE, shape=(4, SLOT_DIM))}
+    config = make_config("world_model", tiny_t5, init_from=root / "savi", savi=tiny_savi(num_slots=4), features=features)
+    with pytest.raises(ValueError, match=r"--policy.savi.num_slots=3 \(checkpoint\) vs 4"):
+        SlotWMPolicy(config)
+
+
+def test_world_model_stage_on_a_dataset_without_slots_says_how_to_make_one(tiny_t5):
+    image = {"observation.images.rgb": PolicyFeature(type=FeatureType.VISUAL, shape=(3, SIZE, SIZE))}
+    with pytest.raises(ValueError, match="extract-slots"):
+        make_config("world_model", tiny_t5, features=image).validate_features()
+
+
+def test_savi_stage_on_images_of_another_size_says_what_was_expected(tiny_t5):
+    image = {"observation.images.rgb": PolicyFeature(type=FeatureType.VISUAL, shape=(3, 32, 32))}
+    with pytest.raises(ValueError, match=r"16x16 frames.*--image-size 16 16"):
+        make_config("savi", tiny_t5, features=image).validate_features()
+
+
+def test_acting_on_frames_of_another_size_names_the_env_flags(stage_checkpoints):
+    _, _, policies = stage_checkpoints
+    policy = policies["action_decoder"]
+    policy.reset()
+    with pytest.raises(ValueError, match="--env.observation_height=16"):
+        policy.select_action({"observation.images.rgb": torch.rand(1, 3, 24, 24), "task": INSTRUCTIONS[:1]})
+
+
+def test_stage_delta_indices():
+    config = SlotWMConfig(device="cpu", stage="world_model")
+    assert config.observation_delta_indices == list(range(-5, 11))
+    assert config.action_delta_indices is None
+    config = SlotWMConfig(device="cpu", stage="action_decoder")
+    assert config.observation_delta_indices == list(range(-5, 1)) and config.action_delta_indices == [0]
+    with pytest.raises(ValueError, match="savi"):
+        SlotWMConfig(device="cpu", stage="everything")
