@@ -40,10 +40,15 @@ SIZES = {
         action_decoder=ActionDecoderConfig(),
     ),
 }
-BATCHES = {"small": dict(savi=2, world_model=8, action_decoder=16), "paper": dict(savi=32, world_model=32, action_decoder=16)}
+BATCHES = {
+    "small": dict(savi=2, world_model=8, action_decoder=16),
+    "paper": dict(savi=32, world_model=32, action_decoder=16),
+}
 
 
-def time_per_iteration(step: Callable[[], torch.Tensor], device: torch.device, iterations: int, backward: bool) -> float:
+def time_per_iteration(
+    step: Callable[[], torch.Tensor], device: torch.device, iterations: int, backward: bool
+) -> float:
     def run():
         loss = step()
         if backward:
@@ -95,8 +100,10 @@ def main():
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     device = torch.device(args.device)
-    print(f"device={device} threads={args.threads} batch={args.batch} iterations={args.iterations} torch={torch.__version__}")
-    print(f"{'size':6} {'model':14} {'params':>9} {'items':>6} {'fwd s/it':>9} {'fwd+bwd s/it':>13} {'per s (fwd+bwd)':>18}")
+    print(
+        f"device={device} threads={args.threads} batch={args.batch} iterations={args.iterations} torch={torch.__version__}"
+    )
+    print(f"{'size':6} {'model':14} {'params':>9} {'items':>6} {'fwd s/it':>9} {'fwd+bwd s/it':>13} {'per second':>16}")
     for size in args.sizes:
         for name, module, step, samples, unit in benchmarks(size, BATCHES[args.batch], device):
             parameters = sum(parameter.numel() for parameter in module.parameters())
@@ -104,7 +111,7 @@ def main():
                 forward = time_per_iteration(step, device, args.iterations, backward=False)
             training = time_per_iteration(step, device, args.iterations, backward=True)
             rate = f"{samples / training:.1f} {unit}"
-            print(f"{size:6} {name:14} {parameters / 1e6:8.2f}M {samples:6} {forward:9.3f} {training:13.3f} {rate:>18}")
+            print(f"{size:6} {name:14} {parameters / 1e6:8.2f}M {samples:6} {forward:9.3f} {training:13.3f} {rate:>16}")
 
 
 if __name__ == "__main__":

@@ -8,9 +8,9 @@ import argparse
 import logging
 import sys
 
-from . import collect, convert
+from . import collect, convert, extract_slots
 
-COMMAND_MODULES = (convert, collect)
+COMMAND_MODULES = (convert, collect, extract_slots)
 
 
 def build_parser() -> argparse.ArgumentParser:

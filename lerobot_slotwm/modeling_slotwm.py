@@ -101,19 +101,7 @@ class SlotWMPolicy(PreTrainedPolicy):
 
     def _load_previous_stage(self, init_from: str) -> None:
         """Copy the trained modules of an earlier stage's checkpoint, after checking it fits this config."""
-        folder = Path(init_from)
-        if folder.is_dir():
-            config_file, weights_file = folder / CONFIG_NAME, folder / WEIGHTS_NAME
-            for path in (config_file, weights_file):
-                if not path.is_file():
-                    raise FileNotFoundError(f"--policy.init_from={init_from}: {path} is missing (not a policy checkpoint)")
-        else:
-            config_file = Path(hf_hub_download(init_from, CONFIG_NAME))
-            weights_file = Path(hf_hub_download(init_from, WEIGHTS_NAME))
-        raw = json.loads(config_file.read_text())
-        if raw.get("type") != "slotwm":
-            raise ValueError(f"--policy.init_from={init_from} is a {raw.get('type')!r} checkpoint, not a slotwm one")
-        previous = PreTrainedConfig.from_pretrained(os.fspath(config_file.parent))
+        previous, state = read_checkpoint(init_from)
         needed = STAGE_MODULES[self.config.stage][:-1]
         if not set(needed) <= set(STAGE_MODULES[previous.stage]):
             raise ValueError(
@@ -133,10 +121,8 @@ class SlotWMPolicy(PreTrainedPolicy):
                 f"--policy.init_from={init_from} was trained with other sizes than this config; pass the "
                 f"checkpoint's values: " + "; ".join(mismatches)
             )
-        state = load_file(os.fspath(weights_file))
         for name in needed:
-            prefix = f"{name}."
-            getattr(self, name).load_state_dict({k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)})
+            getattr(self, name).load_state_dict(module_state(state, name))
 
     # --- training ---------------------------------------------------------------------------------------------------
 
@@ -224,6 +210,38 @@ class SlotWMPolicy(PreTrainedPolicy):
             with torch.no_grad():
                 frames.append(self.world_model.rollout(history, text, config.num_future))
         return self.action_decoder(torch.cat(frames, dim=1), text if config.use_instruction else None)
+
+
+def read_checkpoint(checkpoint: str) -> tuple[SlotWMConfig, dict[str, Tensor]]:
+    """A slotwm checkpoint (a `pretrained_model` folder or a hub id) -> its config and its weights."""
+    folder = Path(checkpoint)
+    if folder.is_dir():
+        config_file, weights_file = folder / CONFIG_NAME, folder / WEIGHTS_NAME
+        for path in (config_file, weights_file):
+            if not path.is_file():
+                raise FileNotFoundError(f"{checkpoint}: {path.name} is missing, so this is not a policy checkpoint")
+    else:
+        config_file = Path(hf_hub_download(checkpoint, CONFIG_NAME))
+        weights_file = Path(hf_hub_download(checkpoint, WEIGHTS_NAME))
+    policy_type = json.loads(config_file.read_text()).get("type")
+    if policy_type != "slotwm":
+        raise ValueError(f"{checkpoint} is a {policy_type!r} checkpoint, not a slotwm one")
+    config = PreTrainedConfig.from_pretrained(os.fspath(config_file.parent))
+    return config, load_file(os.fspath(weights_file))
+
+
+def module_state(state: dict[str, Tensor], module: str) -> dict[str, Tensor]:
+    """The weights of one of the policy's modules ("savi", "world_model", ...) out of a whole checkpoint."""
+    prefix = f"{module}."
+    return {key[len(prefix):]: value for key, value in state.items() if key.startswith(prefix)}
+
+
+def load_savi(checkpoint: str) -> tuple[SAVi, SlotWMConfig]:
+    """The trained SAVi of any stage's checkpoint, without building the rest (no text encoder needed)."""
+    config, state = read_checkpoint(checkpoint)
+    savi = SAVi(config.savi)
+    savi.load_state_dict(module_state(state, "savi"))
+    return savi.eval(), config
 
 
 def _masked_mean(values: Tensor, is_pad: Tensor | None) -> Tensor:

@@ -48,7 +48,9 @@ def test_every_variant_outputs_an_action_per_sample(name):
     assert decoder(slots, text if decoder.config.use_instruction else None).shape == (2, ACTION_DIM)
 
 
-@pytest.mark.parametrize("name", ["instruction_token", "slot_group_instruction", "mlp_instruction", "cross_attention_time"])
+@pytest.mark.parametrize(
+    "name", ["instruction_token", "slot_group_instruction", "mlp_instruction", "cross_attention_time"]
+)
 def test_instruction_variants_use_the_instruction(name):
     decoder = build(**VARIANTS[name]).eval()
     slots, text = inputs(decoder)

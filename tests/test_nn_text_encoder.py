@@ -30,9 +30,16 @@ def tiny_t5(tmp_path_factory):
     vocab_size = save_word_tokenizer(folder, pad="<pad>", unk="<unk>", eos_token="</s>")
     torch.manual_seed(0)
     config = T5Config(
-        vocab_size=vocab_size, d_model=16, d_kv=8, d_ff=32, num_layers=2, num_heads=2,
-        pad_token_id=0, eos_token_id=2, decoder_start_token_id=0,
-    )  # fmt: skip
+        vocab_size=vocab_size,
+        d_model=16,
+        d_kv=8,
+        d_ff=32,
+        num_layers=2,
+        num_heads=2,
+        pad_token_id=0,
+        eos_token_id=2,
+        decoder_start_token_id=0,
+    )
     T5EncoderModel(config).save_pretrained(folder)
     return str(folder)
 
@@ -43,9 +50,13 @@ def tiny_bert(tmp_path_factory):
     vocab_size = save_word_tokenizer(folder, pad="[PAD]", unk="[UNK]", cls_token="[CLS]", sep_token="[SEP]")
     torch.manual_seed(0)
     config = BertConfig(
-        vocab_size=vocab_size, hidden_size=12, num_hidden_layers=1, num_attention_heads=2, intermediate_size=24,
+        vocab_size=vocab_size,
+        hidden_size=12,
+        num_hidden_layers=1,
+        num_attention_heads=2,
+        intermediate_size=24,
         pad_token_id=0,
-    )  # fmt: skip
+    )
     BertModel(config).save_pretrained(folder)
     return str(folder)
 
@@ -128,7 +139,11 @@ def test_a_real_sentence_encoder_folder_places_paraphrases_close():
     assert encoder.dim == 384
     instruction, paraphrase, unrelated = torch.nn.functional.normalize(
         encoder.encode(
-            ["push the red moon next to the blue cube", "move the red crescent towards the blue block", "it is sunny today"]
+            [
+                "push the red moon next to the blue cube",
+                "move the red crescent towards the blue block",
+                "it is sunny today",
+            ]
         ),
         dim=-1,
     )

@@ -105,7 +105,10 @@ def test_slot_loss_falls_when_overfitting_a_tiny_batch():
     """Slots that move at a constant velocity: the future is a function of the history."""
     model = tiny_model().train()
     generator = torch.Generator().manual_seed(5)
-    start, velocity = torch.randn(2, 1, 4, SLOT_DIM, generator=generator), torch.randn(2, 1, 4, SLOT_DIM, generator=generator)
+    start, velocity = (
+        torch.randn(2, 1, 4, SLOT_DIM, generator=generator),
+        torch.randn(2, 1, 4, SLOT_DIM, generator=generator),
+    )
     trajectory = start + 0.3 * velocity * torch.arange(7.0)[None, :, None, None]
     history, future = trajectory[:, :3], trajectory[:, 3:]
     text = torch.randn(2, TEXT_DIM, generator=generator)

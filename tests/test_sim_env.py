@@ -117,11 +117,17 @@ def test_reset_leaves_objects_at_rest_on_the_floor(small_env):
             # The mesh bottom sits on the floor plus PyBullet's 1 mm hull margin.
             assert position[2] == pytest.approx(scene.LanguageTableScene.rest_height(name) + 0.001, abs=0.001)
             assert np.abs(euler[:2]).max() < 0.02
-            linear, angular = small_env.scene.object_speed(name)
-            assert linear < 0.01 and angular < 0.2
-            assert np.all(position[:2] > tasks.RESET_MIN_XY - 0.03) and np.all(position[:2] < tasks.RESET_MAX_XY + 0.03)
+            assert np.all(position[:2] > tasks.RESET_MIN_XY - 0.03) and np.all(
+                position[:2] < tasks.RESET_MAX_XY + 0.03
+            )
             assert np.linalg.norm(positions[name] - effector) > 0.04
-        assert np.all(effector >= tasks.RESET_MIN_XY - 0.002) and np.all(effector <= tasks.RESET_MAX_XY + 0.002)
+        assert np.all(effector >= tasks.RESET_MIN_XY - 0.002) and np.all(
+            effector <= tasks.RESET_MAX_XY + 0.002
+        )
+        # At rest: another 0.1 s of physics moves nothing (contact jitter aside, which shows in velocities).
+        small_env.scene.step_physics(scene.SUBSTEPS_PER_CONTROL_STEP)
+        for name, xy in small_env.object_positions().items():
+            assert np.linalg.norm(xy - positions[name]) < 5e-4, name
 
 
 def test_pushing_a_block_onto_the_reference_succeeds_and_terminates(small_env):
@@ -155,7 +161,10 @@ def test_episode_is_truncated_at_max_episode_steps():
 
 def test_same_seed_gives_the_same_episode_bit_for_bit():
     """Also across envs living side by side and after other episodes (reset restores the whole world)."""
-    first, second = LanguageTableEnv(render_height=48, render_width=64), LanguageTableEnv(render_height=48, render_width=64)
+    first, second = (
+        LanguageTableEnv(render_height=48, render_width=64),
+        LanguageTableEnv(render_height=48, render_width=64),
+    )
     actions = np.random.default_rng(0).uniform(-0.03, 0.03, (6, 2)).astype(np.float32)
     second.reset(seed=7)
     for action in actions[::-1]:
@@ -211,13 +220,19 @@ def test_unknown_task_and_block_set_list_the_valid_values():
         LanguageTableEnv(success_threshold=-0.1)
 
 
+def test_reset_ignores_options_meant_for_others(small_env):
+    # lerobot-eval passes its own reset options.
+    observation, _ = small_env.reset(seed=0, options={"lerobot_new_rollout": True})
+    assert small_env.observation_space.contains(observation)
+
+
 def test_bad_reset_options_are_named(small_env):
-    with pytest.raises(ValueError, match="valid options"):
-        small_env.reset(seed=0, options={"layuot": {}})
     with pytest.raises(ValueError, match=r"unknown objects \['purple_moon'\]; valid names"):
         small_env.reset(seed=0, options={"layout": layout(purple_moon=(0.3, 0.0, 0.0))})
     with pytest.raises(ValueError, match=r"lacks \['yellow_pentagon'\]"):
-        small_env.reset(seed=0, options={"layout": {k: v for k, v in layout().items() if k != "yellow_pentagon"}})
+        small_env.reset(
+            seed=0, options={"layout": {k: v for k, v in layout().items() if k != "yellow_pentagon"}}
+        )
     with pytest.raises(ValueError, match=r"\['red_moon'\] must be"):
         small_env.reset(seed=0, options={"layout": layout(red_moon=(0.3,))})
 

@@ -87,7 +87,8 @@ class ActionDecoderConfig:
             )
         if self.architecture == "cross_attention" and not self.use_instruction:
             raise ValueError(
-                "ActionDecoderConfig.architecture='cross_attention' attends to the instruction: set use_instruction=True"
+                "ActionDecoderConfig.architecture='cross_attention' attends to the instruction: "
+                "set use_instruction=True"
             )
         if self.architecture == "mlp" and self.grouping != "time":
             raise ValueError(
@@ -144,7 +145,8 @@ class ActionDecoder(nn.Module):
         super().__init__()
         if config.architecture != "mlp" and slot_dim % config.num_heads != 0:
             raise ValueError(
-                f"ActionDecoder: slot_dim={slot_dim} must be divisible by ActionDecoderConfig.num_heads={config.num_heads}"
+                f"ActionDecoder: slot_dim={slot_dim} must be divisible by "
+                f"ActionDecoderConfig.num_heads={config.num_heads}"
             )
         self.config = config
         self.slot_dim = slot_dim
@@ -169,12 +171,11 @@ class ActionDecoder(nn.Module):
         else:
             layer = nn.TransformerDecoderLayer(slot_dim, config.num_heads, config.ff_dim, **layer_args)
             self.transformer = nn.TransformerDecoder(layer, config.num_layers, norm=nn.LayerNorm(slot_dim))
+        attention_mask = None
         if config.slot_mask:
             has_text_token = config.use_instruction and config.architecture == "transformer"
-            num_tokens = num_slots + int(has_text_token) + 1
-            self.register_buffer("attention_mask", self_only_attention_mask(num_tokens), persistent=False)
-        else:
-            self.attention_mask = None
+            attention_mask = self_only_attention_mask(num_slots + int(has_text_token) + 1)
+        self.register_buffer("attention_mask", attention_mask, persistent=False)
         head_input = config.num_frames * slot_dim if config.grouping == "time" else slot_dim
         self.head = nn.Linear(head_input, action_dim)
 
@@ -223,7 +224,9 @@ class ActionDecoder(nn.Module):
         if not self.config.use_instruction:
             return
         if text is None:
-            raise ValueError("ActionDecoder was built with use_instruction=True: pass the instruction embedding (B, Dt)")
+            raise ValueError(
+                "ActionDecoder was built with use_instruction=True: pass the instruction embedding (B, Dt)"
+            )
         if text.shape != (slots.shape[0], self.text_dim):
             raise ValueError(
                 f"ActionDecoder expects text as (B={slots.shape[0]}, Dt={self.text_dim}), got shape {tuple(text.shape)}"

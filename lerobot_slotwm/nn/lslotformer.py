@@ -36,9 +36,7 @@ class WorldModelConfig:
             if getattr(self, name) < 1:
                 raise ValueError(f"WorldModelConfig.{name} must be at least 1, got {getattr(self, name)}")
         if self.d_model % self.num_heads != 0:
-            raise ValueError(
-                f"WorldModelConfig.d_model={self.d_model} must be divisible by num_heads={self.num_heads}"
-            )
+            raise ValueError(f"WorldModelConfig.d_model={self.d_model} must be divisible by num_heads={self.num_heads}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"WorldModelConfig.dropout must be in [0, 1), got {self.dropout}")
 

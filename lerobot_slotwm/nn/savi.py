@@ -59,6 +59,13 @@ class SAViConfig:
     clip_len: int = 6
 
     def __post_init__(self):
+        for name in ("num_slots", "slot_dim", "image_size", "num_iterations", "predictor_num_layers", "clip_len"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"SAViConfig.{name} must be at least 1, got {getattr(self, name)}")
+        if self.encoder_strides is not None and (len(self.encoder_strides) == 0 or min(self.encoder_strides) < 1):
+            raise ValueError(
+                f"SAViConfig.encoder_strides needs one stride >= 1 per conv layer, got {self.encoder_strides}"
+            )
         if self.decoder_kind not in DECODER_KINDS:
             raise ValueError(
                 f"SAViConfig.decoder_kind={self.decoder_kind!r} is not known; valid values: {DECODER_KINDS}"
@@ -80,7 +87,8 @@ class SAViConfig:
             )
         if self.slot_dim % self.predictor_num_heads != 0:
             raise ValueError(
-                f"SAViConfig.slot_dim={self.slot_dim} must be divisible by predictor_num_heads={self.predictor_num_heads}"
+                f"SAViConfig.slot_dim={self.slot_dim} must be divisible by "
+                f"predictor_num_heads={self.predictor_num_heads}"
             )
 
     @property
@@ -365,7 +373,9 @@ class SAVi(nn.Module):
     def _check_images(self, images: Tensor, name: str, expected_ndim: int):
         layout = "(B, 3, H, W)" if expected_ndim == 4 else "(B, T, 3, H, W)"
         if images.ndim != expected_ndim or images.shape[-3] != 3:
-            raise ValueError(f"SAVi expects the {name} as {layout} RGB floats in [-1, 1], got shape {tuple(images.shape)}")
+            raise ValueError(
+                f"SAVi expects the {name} as {layout} RGB floats in [-1, 1], got shape {tuple(images.shape)}"
+            )
         height, width = images.shape[-2:]
         size = self.config.image_size
         if (height, width) != (size, size):

@@ -107,7 +107,12 @@ def _rounded_square_outline() -> np.ndarray:
     for corner_index, (sx, sy) in enumerate([(1, -1), (1, 1), (-1, 1), (-1, -1)]):
         start_angle = -np.pi / 2 + corner_index * np.pi / 2
         for angle in np.linspace(start_angle, start_angle + np.pi / 2, ARC_SEGMENTS // 4 + 1):
-            points.append((sx * inner + CUBE_CORNER_RADIUS * np.cos(angle), sy * inner + CUBE_CORNER_RADIUS * np.sin(angle)))
+            points.append(
+                (
+                    sx * inner + CUBE_CORNER_RADIUS * np.cos(angle),
+                    sy * inner + CUBE_CORNER_RADIUS * np.sin(angle),
+                )
+            )
     return _fit_to_footprint(np.asarray(points), FOOTPRINTS["cube"])
 
 
@@ -189,7 +194,10 @@ def triangulate_outline(outline: np.ndarray) -> list[tuple[int, int, int]]:
             if _cross(b - a, c - b) <= 0:  # a reflex or flat corner is no ear
                 continue
             others = [outline[j] for j in remaining if j not in (i_prev, i, i_next)]
-            if any(_cross(b - a, p - a) > 0 and _cross(c - b, p - b) > 0 and _cross(a - c, p - c) > 0 for p in others):
+            if any(
+                _cross(b - a, p - a) > 0 and _cross(c - b, p - b) > 0 and _cross(a - c, p - c) > 0
+                for p in others
+            ):
                 continue
             triangles.append((i_prev, i, i_next))
             remaining.pop(k)

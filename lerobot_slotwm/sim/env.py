@@ -10,6 +10,8 @@ Besides the original's observation keys, the env returns `pixels={"rgb": ...}` a
 `pixels["rgb"]` are the same array, rendered once per step.
 """
 
+from typing import ClassVar
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -51,7 +53,7 @@ class LanguageTableEnv(gym.Env):
         render_mode: "rgb_array" (`render()` returns the current observation's image) or None.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(
         self,
@@ -73,9 +75,13 @@ class LanguageTableEnv(gym.Env):
         if not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be a positive integer, got {max_episode_steps!r}")
         if success_threshold is not None and not (np.isfinite(success_threshold) and success_threshold > 0):
-            raise ValueError(f"success_threshold must be a positive number of metres or None, got {success_threshold!r}")
+            raise ValueError(
+                f"success_threshold must be a positive number of metres or None, got {success_threshold!r}"
+            )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"Unknown render_mode {render_mode!r}; valid: {self.metadata['render_modes']} or None")
+            raise ValueError(
+                f"Unknown render_mode {render_mode!r}; valid: {self.metadata['render_modes']} or None"
+            )
 
         self.task = task
         self.block_set = blocks
@@ -105,7 +111,9 @@ class LanguageTableEnv(gym.Env):
                 "rgb": image,
                 "pixels": spaces.Dict({"rgb": image}),
                 "agent_pos": spaces.Box(
-                    np.concatenate([low - margin, low]), np.concatenate([high + margin, high]), dtype=np.float32
+                    np.concatenate([low - margin, low]),
+                    np.concatenate([high + margin, high]),
+                    dtype=np.float32,
                 ),
             }
         )
@@ -127,7 +135,9 @@ class LanguageTableEnv(gym.Env):
 
         instruction = self.goal.instruction.encode("utf-8")
         if len(instruction) > INSTRUCTION_LENGTH:
-            raise ValueError(f"The instruction is longer than {INSTRUCTION_LENGTH} UTF-8 bytes: {self.goal.instruction!r}")
+            raise ValueError(
+                f"The instruction is longer than {INSTRUCTION_LENGTH} UTF-8 bytes: {self.goal.instruction!r}"
+            )
         self._instruction_codes = np.zeros(INSTRUCTION_LENGTH, dtype=np.int32)
         self._instruction_codes[: len(instruction)] = np.frombuffer(instruction, dtype=np.uint8)
         self._elapsed_steps = 0
@@ -209,7 +219,11 @@ class LanguageTableEnv(gym.Env):
             if not self._objects_settled():
                 continue
             episode_goal = goal or tasks.sample_goal(
-                self.task, self._scene.block_names, self.object_positions(), self.np_random, self.success_threshold
+                self.task,
+                self._scene.block_names,
+                self.object_positions(),
+                self.np_random,
+                self.success_threshold,
             )
             if episode_goal is not None:
                 return episode_goal
@@ -244,7 +258,9 @@ class LanguageTableEnv(gym.Env):
             for _ in range(PLACEMENT_TRIES):
                 xy = self.np_random.uniform(tasks.RESET_MIN_XY, tasks.RESET_MAX_XY)
                 far_from_effector = np.linalg.norm(xy - effector_xy) > MIN_EFFECTOR_DISTANCE
-                far_from_objects = all(np.hypot(xy[0] - x, xy[1] - y) > MIN_OBJECT_DISTANCE for x, y, _ in poses.values())
+                far_from_objects = all(
+                    np.hypot(xy[0] - x, xy[1] - y) > MIN_OBJECT_DISTANCE for x, y, _ in poses.values()
+                )
                 if far_from_effector and far_from_objects:
                     break
             else:
@@ -267,18 +283,24 @@ class LanguageTableEnv(gym.Env):
             position, euler = self._scene.object_pose(name)
             tilted = max(abs(euler[0]), abs(euler[1])) > MAX_SETTLED_TILT
             lifted = position[2] - self._scene.rest_height(name) > MAX_SETTLED_HEIGHT_ERROR
-            outside = np.any(position[:2] < tasks.WORKSPACE_MIN_XY) or np.any(position[:2] > tasks.WORKSPACE_MAX_XY)
+            outside = np.any(position[:2] < tasks.WORKSPACE_MIN_XY) or np.any(
+                position[:2] > tasks.WORKSPACE_MAX_XY
+            )
             if tilted or lifted or outside:
                 return False
         return True
 
     def _parse_layout(self, layout) -> dict:
         if not isinstance(layout, dict):
-            raise ValueError(f"options['layout'] must be a dict of name -> (x, y, yaw), got {type(layout).__name__}")
+            raise TypeError(
+                f"options['layout'] must be a dict of name -> (x, y, yaw), got {type(layout).__name__}"
+            )
         valid = set(self._scene.object_names) | {"effector"}
         unknown = sorted(set(layout) - valid)
         if unknown:
-            raise ValueError(f"options['layout'] names unknown objects {unknown}; valid names: {sorted(valid)}")
+            raise ValueError(
+                f"options['layout'] names unknown objects {unknown}; valid names: {sorted(valid)}"
+            )
         missing = sorted(set(self._scene.object_names) - set(layout))
         if missing:
             raise ValueError(f"options['layout'] lacks {missing}: every object on the table needs a pose")
@@ -291,12 +313,16 @@ class LanguageTableEnv(gym.Env):
                     f"options['layout'][{name!r}] must be {'(x, y)' if name == 'effector' else '(x, y) or (x, y, yaw)'}"
                     f" of finite numbers, got {pose!r}"
                 )
-            parsed[name] = tuple(values) if name == "effector" else (values[0], values[1], values[2] if values.size == 3 else 0.0)
+            parsed[name] = (
+                tuple(values)
+                if name == "effector"
+                else (values[0], values[1], values[2] if values.size == 3 else 0.0)
+            )
         return parsed
 
     def _check_goal(self, goal) -> None:
         if not isinstance(goal, tasks.Goal):
-            raise ValueError(f"options['goal'] must be a tasks.Goal, got {type(goal).__name__}")
+            raise TypeError(f"options['goal'] must be a tasks.Goal, got {type(goal).__name__}")
         for name in (goal.pushed, goal.reference):
             if name is not None and name not in self._scene.object_names:
                 raise ValueError(

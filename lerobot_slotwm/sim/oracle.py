@@ -7,9 +7,9 @@ simpler planner that is honest about its success rate (see benchmarks/oracle_suc
    circles around them) and push toward its first waypoint.
 2. Bring the pusher through free space (same planner, objects as circles) to a pre-push point
    0.05 behind the block along the push direction (0.06 to 0.08 when that point is blocked).
-3. Push toward a point 0.01 behind the block centre, so the pusher stays behind the block and
-   slides back onto the push line when the block drifts; leave the push and realign when the
-   pusher is no longer behind the block, and retry from further back when the block is stuck.
+3. Approach to 0.03 behind the block, then push along the push line while sliding back onto it
+   when the block drifts; leave the push and realign when the pusher is no longer behind the
+   block, and retry from further back when the block is stuck.
 4. Slow down near the goal so the block does not overshoot.
 
 It reads the env only through `goal`, `object_positions()`, `effector_xy()` and
@@ -34,8 +34,16 @@ BLOCK_DETOUR_MIN_XY = WORKSPACE_MIN_XY + 0.04
 BLOCK_DETOUR_MAX_XY = WORKSPACE_MAX_XY - 0.04
 
 PRE_PUSH_DISTANCES = (0.05, 0.06, 0.07, 0.08)  # behind the block centre, first choice first
+# When no pre-push point is reachable (a block against the workspace edge), push along the nearest of
+# these rotations of the wanted direction instead, e.g. along the edge first.
+PUSH_ROTATIONS = tuple(np.deg2rad(angle) for angle in (0, 30, -30, 60, -60, 90, -90, 120, -120))
+# Where the pusher can go: the workspace, except that the arm cannot bring it closer than about
+# 0.173 to its base (measured in the scene: a target at x = 0.15, y = 0 leaves the effector at 0.173).
+PUSHER_REACH_MIN_XY = np.array([0.18, WORKSPACE_MIN_XY[1] + 0.005])
+PUSHER_REACH_MAX_XY = WORKSPACE_MAX_XY - 0.005
 PRE_PUSH_TOLERANCE = 0.01  # the pusher is "at" the pre-push point within this distance
-PUSH_AIM_BEHIND = 0.01  # while pushing, aim at this point behind the block centre
+APPROACH_DISTANCE = 0.03  # from the pre-push point the pusher closes in to this distance behind the centre, then pushes
+LATERAL_GAIN = 0.5  # each pushing step removes this fraction of the pusher's offset from the push line
 PUSH_MAX_LATERAL = 0.02  # further off the push line than this, the pusher realigns
 PUSH_MIN_BEHIND = 0.012  # the pusher must be at least this far behind the block centre...
 PUSH_MAX_DISTANCE = 0.07  # ...and no further than this from it, else it has lost the block
@@ -66,30 +74,40 @@ class ScriptedOracle:
         positions = {name: np.asarray(xy, dtype=np.float64)[:2] for name, xy in self.env.object_positions().items()}
         effector = np.asarray(self.env.effector_xy(), dtype=np.float64)[:2]
         block = positions[goal.pushed]
-        final = goal.target_xy(positions)
-        remaining = float(np.linalg.norm(final - block))
         if goal.is_success(positions):
             return np.zeros(2, dtype=np.float32)
 
         ignored = (goal.pushed, goal.reference) if goal.family in ("block2block", "block2pole") else (goal.pushed,)
-        block_waypoint = self._block_waypoint(block, final, positions, ignored)
-        push_direction = _unit(block_waypoint - block)
-        speed = self.max_step * float(np.clip(remaining / SLOWDOWN_RADIUS, MIN_SPEED_FRACTION, 1.0))
+        block_waypoint = self._block_waypoint(block, goal.target_xy(positions), positions, ignored)
+        # Slow down before the goal and before every corner of the block's path: a kicked block slides on.
+        to_waypoint = float(np.linalg.norm(block_waypoint - block))
+        speed = self.max_step * float(np.clip(to_waypoint / SLOWDOWN_RADIUS, MIN_SPEED_FRACTION, 1.0))
+        push_direction, pre_push = self._push_from(block, _unit(block_waypoint - block), positions, goal.pushed)
 
         if self._pushing and not self._push_still_valid(effector, block, push_direction):
             self._stop_pushing()
         if not self._pushing:
-            pre_push = self._pre_push_point(block, push_direction, positions, goal.pushed)
             if np.linalg.norm(effector - pre_push) <= PRE_PUSH_TOLERANCE:
                 self._pushing = True
             else:
                 centres, radii = self._pusher_obstacles(positions)
-                waypoint = _shortest_path(effector, pre_push, centres, radii, WORKSPACE_MIN_XY, WORKSPACE_MAX_XY)[0]
+                waypoint = _shortest_path(effector, pre_push, centres, radii, PUSHER_REACH_MIN_XY, PUSHER_REACH_MAX_XY)[0]
                 return self._action_toward(effector, waypoint, self.max_step)
 
         self._push_history.append(block)
-        aim = block - PUSH_AIM_BEHIND * push_direction
-        return self._action_toward(effector, effector + speed * _unit(aim - effector), speed)
+        return self._action_toward(effector, effector + self._push_motion(effector, block, push_direction, speed), self.max_step)
+
+    def _push_motion(self, effector, block, direction, speed) -> np.ndarray:
+        """Advance along the push line, closing in fast while short of contact, and slide back onto the line.
+
+        The block moves along the line from the pusher through its centre, so a pusher off the line
+        pushes the block off it: the lateral offset is corrected at every step.
+        """
+        offset = effector - block
+        normal = np.array([-direction[1], direction[0]])
+        behind = -float(np.dot(offset, direction))
+        advance = speed + max(0.0, behind - APPROACH_DISTANCE)
+        return advance * direction - LATERAL_GAIN * float(np.dot(offset, normal)) * normal
 
     def _push_still_valid(self, effector, block, direction) -> bool:
         offset = effector - block
@@ -115,19 +133,25 @@ class ScriptedOracle:
         radii = np.array([_object_radius(name) + BLOCK_RADIUS + BLOCK_PATH_MARGIN for name in names])
         return _shortest_path(block, final, centres, radii, BLOCK_DETOUR_MIN_XY, BLOCK_DETOUR_MAX_XY)[0]
 
-    def _pre_push_point(self, block, direction, positions, pushed) -> np.ndarray:
-        """The point behind the block to push from: the first free, reachable standoff."""
+    def _push_from(self, block, direction, positions, pushed) -> tuple[np.ndarray, np.ndarray]:
+        """(push direction, pre-push point): `direction` with the first free standoff behind the block.
+
+        A standoff inside another object is taken when no free one is reachable (separate's blocks
+        touch: the pusher then shoves through). Only when no standoff is reachable at all is the
+        direction rotated.
+        """
         others = [name for name in positions if name != pushed]
         distances = PRE_PUSH_DISTANCES[self._standoff_index :] + PRE_PUSH_DISTANCES[: self._standoff_index]
-        candidates = [block - distance * direction for distance in distances]
-        reachable = [point for point in candidates if _inside_workspace(point)]
-        for point in reachable:
-            clear = all(
-                np.linalg.norm(point - positions[name]) > _object_radius(name) + PUSHER_RADIUS for name in others
-            )
-            if clear:
-                return point
-        return reachable[0] if reachable else np.clip(candidates[0], WORKSPACE_MIN_XY, WORKSPACE_MAX_XY)
+        for angle in PUSH_ROTATIONS:
+            rotated = _rotate(direction, angle)
+            reachable = [block - distance * rotated for distance in distances]
+            reachable = [point for point in reachable if _inside(point, PUSHER_REACH_MIN_XY, PUSHER_REACH_MAX_XY)]
+            for point in reachable:
+                if all(np.linalg.norm(point - positions[name]) > _object_radius(name) + PUSHER_RADIUS for name in others):
+                    return rotated, point
+            if reachable:
+                return rotated, reachable[0]
+        return direction, np.clip(block - distances[0] * direction, PUSHER_REACH_MIN_XY, PUSHER_REACH_MAX_XY)
 
     def _pusher_obstacles(self, positions) -> tuple[np.ndarray, np.ndarray]:
         names = list(positions)
@@ -233,5 +257,10 @@ def _cross(a: np.ndarray, b: np.ndarray) -> float:
     return a[0] * b[1] - a[1] * b[0]
 
 
-def _inside_workspace(xy: np.ndarray) -> bool:
-    return bool(np.all(xy >= WORKSPACE_MIN_XY) and np.all(xy <= WORKSPACE_MAX_XY))
+def _rotate(vector: np.ndarray, angle: float) -> np.ndarray:
+    cos, sin = np.cos(angle), np.sin(angle)
+    return np.array([cos * vector[0] - sin * vector[1], sin * vector[0] + cos * vector[1]])
+
+
+def _inside(xy: np.ndarray, min_xy: np.ndarray, max_xy: np.ndarray) -> bool:
+    return bool(np.all(xy >= min_xy) and np.all(xy <= max_xy))

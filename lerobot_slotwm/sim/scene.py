@@ -41,6 +41,8 @@ EFFECTOR_LINK = 6
 HIDDEN_ARM_LINKS = (1, 2, 3)  # link1 (shoulder), link2 (upper arm), link3 (elbow) of the xArm6
 ARM_JOINT_FORCE = 1200.0
 IK_ITERATIONS = 100
+TELEPORT_IK_SOLVES = 10
+TELEPORT_TOLERANCE = 1e-4
 EFFECTOR_HEIGHT = 0.145
 INITIAL_EFFECTOR_XY = (0.3, -0.2)
 # Link 6 points straight down: a half turn about y.
@@ -83,7 +85,7 @@ class PrivateClient:
 
     def __getattr__(self, name: str):
         attribute = getattr(pybullet, name)
-        if not callable(attribute):
+        if not callable(attribute) or isinstance(attribute, type):  # constants, pybullet.error
             return attribute
         bound = functools.partial(attribute, physicsClientId=self.id)
         setattr(self, name, bound)  # found directly next time, without __getattr__
@@ -162,7 +164,7 @@ class LanguageTableScene:
 
         # TinyRenderer draws bodies in the order they were made and shades a pixel only when it
         # passes the depth test, so making the front-most bodies first saves shading the floor and
-        # the board behind them (about a quarter of the render time at 320 x 180).
+        # the board behind them (~5 ms of a 320 x 180 frame).
         self._object_ids = {name: self._create_block(name) for name in self.block_names}
         if with_pole:
             self._object_ids[blocks.POLE_NAME] = self._create_pole()
@@ -189,7 +191,6 @@ class LanguageTableScene:
         self._view_matrix = view_matrix()
         self._projection_matrices: dict[tuple[int, int], list[float]] = {}
         self._park_objects()
-        self.home_joint_positions = self._solve_ik(INITIAL_EFFECTOR_XY, refinements=10)
         self.teleport_effector(INITIAL_EFFECTOR_XY)
         self._initial_state = self.client.saveState()
 
@@ -202,7 +203,9 @@ class LanguageTableScene:
         )
         x, y, _ = BOARD_CENTRE
         # Visual only: its top face is the board surface at z = 0; the floor below does the colliding.
-        return self.client.createMultiBody(baseMass=0, baseVisualShapeIndex=visual, basePosition=(x, y, -0.0005))
+        return self.client.createMultiBody(
+            baseMass=0, baseVisualShapeIndex=visual, basePosition=(x, y, -0.0005)
+        )
 
     def _create_visible_floor(self) -> int:
         """The floor around the board, as four textured rectangles at the floor's height.
@@ -217,7 +220,12 @@ class LanguageTableScene:
         vertices, indices = [], []
         for low_x, high_x, low_y, high_y in rectangles:
             base = len(vertices)
-            vertices += [(low_x, low_y, 0.0), (high_x, low_y, 0.0), (high_x, high_y, 0.0), (low_x, high_y, 0.0)]
+            vertices += [
+                (low_x, low_y, 0.0),
+                (high_x, low_y, 0.0),
+                (high_x, high_y, 0.0),
+                (low_x, high_y, 0.0),
+            ]
             indices += [base, base + 1, base + 2, base, base + 2, base + 3]  # counter-clockwise from above
         visual = self.client.createVisualShape(
             pybullet.GEOM_MESH,
@@ -227,7 +235,9 @@ class LanguageTableScene:
             uvs=[((x + 100) / 2, (y + 100) / 2) for x, y, _ in vertices],
             rgbaColor=(1, 1, 1, 1),
         )
-        floor_id = self.client.createMultiBody(baseMass=0, baseVisualShapeIndex=visual, basePosition=(0, 0, FLOOR_Z))
+        floor_id = self.client.createMultiBody(
+            baseMass=0, baseVisualShapeIndex=visual, basePosition=(0, 0, FLOOR_Z)
+        )
         texture = self.client.loadTexture(FLOOR_TEXTURE)
         self.client.changeVisualShape(floor_id, -1, textureUniqueId=texture)
         return floor_id
@@ -235,18 +245,21 @@ class LanguageTableScene:
     def _load_robot(self) -> tuple[int, list[int]]:
         robot_id = self.client.loadURDF(ROBOT_URDF, basePosition=(0, 0, 0), useFixedBase=True)
         arm_joints = [
-            j for j in range(self.client.getNumJoints(robot_id))
+            j
+            for j in range(self.client.getNumJoints(robot_id))
             if self.client.getJointInfo(robot_id, j)[2] == pybullet.JOINT_REVOLUTE
         ]
-        # The shoulder and upper arm are never in the camera's view for an effector inside the
-        # workspace, yet their ~34k triangles cost TinyRenderer ~5 ms a frame; a fully transparent
-        # visual is skipped. (tests/test_sim_geometry.py checks that the images do not change.)
+        # The shoulder, upper arm and elbow are never in the camera's view for an effector inside
+        # the workspace, yet TinyRenderer transforms all of their ~34k triangles every frame; it
+        # skips a fully transparent visual. (tests/test_sim_geometry.py checks they stay out of view.)
         for link in HIDDEN_ARM_LINKS:
             self.client.changeVisualShape(robot_id, link, rgbaColor=(1, 1, 1, 0))
         return robot_id, arm_joints
 
     def _attach_pusher(self) -> int:
-        collision = self.client.createCollisionShape(pybullet.GEOM_CYLINDER, radius=PUSHER_RADIUS, height=PUSHER_LENGTH)
+        collision = self.client.createCollisionShape(
+            pybullet.GEOM_CYLINDER, radius=PUSHER_RADIUS, height=PUSHER_LENGTH
+        )
         visual = self.client.createVisualShape(
             pybullet.GEOM_CYLINDER, radius=PUSHER_RADIUS, length=PUSHER_LENGTH, rgbaColor=PUSHER_RGBA
         )
@@ -300,7 +313,9 @@ class LanguageTableScene:
     def _create_pole(self) -> int:
         half_extents = (blocks.POLE_WIDTH / 2, blocks.POLE_WIDTH / 2, blocks.POLE_HEIGHT / 2)
         collision = self.client.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half_extents)
-        visual = self.client.createVisualShape(pybullet.GEOM_BOX, halfExtents=half_extents, rgbaColor=blocks.POLE_RGBA)
+        visual = self.client.createVisualShape(
+            pybullet.GEOM_BOX, halfExtents=half_extents, rgbaColor=blocks.POLE_RGBA
+        )
         return self.client.createMultiBody(
             baseMass=blocks.POLE_MASS, baseCollisionShapeIndex=collision, baseVisualShapeIndex=visual
         )
@@ -329,23 +344,12 @@ class LanguageTableScene:
         for _ in range(substeps):
             self.client.stepSimulation()
 
-    def _solve_ik(self, xy, refinements: int = 1) -> list[float]:
-        """Joint angles that put link 6 at (x, y, EFFECTOR_HEIGHT) pointing down.
-
-        PyBullet's IK starts from the current joint state, so `refinements` > 1 re-solves from each
-        answer (used once, from the URDF's zero pose, to find the initial pose).
-        """
+    def _solve_ik(self, xy) -> list[float]:
+        """Joint angles that put link 6 at (x, y, EFFECTOR_HEIGHT) pointing down, solved from the current joints."""
         target = (float(xy[0]), float(xy[1]), EFFECTOR_HEIGHT)
-        for _ in range(refinements):
-            solution = self.client.calculateInverseKinematics(
-                self._robot_id,
-                EFFECTOR_LINK,
-                target,
-                EFFECTOR_DOWN_ORIENTATION,
-                maxNumIterations=IK_ITERATIONS,
-            )
-            if refinements > 1:
-                self._set_joint_positions(solution)
+        solution = self.client.calculateInverseKinematics(
+            self._robot_id, EFFECTOR_LINK, target, EFFECTOR_DOWN_ORIENTATION, maxNumIterations=IK_ITERATIONS
+        )
         return list(solution)
 
     def _set_joint_positions(self, joint_positions) -> None:
@@ -362,9 +366,17 @@ class LanguageTableScene:
         )
 
     def teleport_effector(self, xy) -> None:
-        """Put the arm at an IK pose for `xy` at once (no sweep through the objects) and hold it there."""
-        solution = self._solve_ik(xy)
-        self._set_joint_positions(solution)
+        """Put the arm at an IK pose for `xy` at once (no sweep through the objects) and hold it there.
+
+        From far away one IK solve can miss by a centimetre (it starts from the current joints), so
+        it is solved again from each answer until link 6 is within 0.1 mm of the target.
+        """
+        target = np.array([xy[0], xy[1], EFFECTOR_HEIGHT], dtype=np.float64)
+        for _ in range(TELEPORT_IK_SOLVES):
+            solution = self._solve_ik(xy)
+            self._set_joint_positions(solution)
+            if np.linalg.norm(self.effector_position() - target) < TELEPORT_TOLERANCE:
+                break
         self._sync_pusher()
         self._command_joints(solution)
 
@@ -374,7 +386,9 @@ class LanguageTableScene:
             self._robot_id, EFFECTOR_LINK, computeForwardKinematics=True
         )[4:6]
         centre = (0.0, 0.0, PUSHER_MOUNT_GAP + PUSHER_LENGTH / 2)
-        position, orientation = self.client.multiplyTransforms(frame_position, frame_orientation, centre, (0, 0, 0, 1))
+        position, orientation = self.client.multiplyTransforms(
+            frame_position, frame_orientation, centre, (0, 0, 0, 1)
+        )
         self.client.resetBasePositionAndOrientation(self._pusher_id, position, orientation)
         self.client.resetBaseVelocity(self._pusher_id, (0, 0, 0), (0, 0, 0))
 
@@ -387,7 +401,9 @@ class LanguageTableScene:
         """Put an object upright at (x, y) with a yaw, `drop` metres above its resting height, at rest."""
         body_id = self._object_ids[name]
         position = (float(x), float(y), self.rest_height(name) + drop)
-        self.client.resetBasePositionAndOrientation(body_id, position, self.client.getQuaternionFromEuler((0, 0, yaw)))
+        self.client.resetBasePositionAndOrientation(
+            body_id, position, self.client.getQuaternionFromEuler((0, 0, yaw))
+        )
         self.client.resetBaseVelocity(body_id, (0, 0, 0), (0, 0, 0))
 
     # ----- reading -----
@@ -410,11 +426,6 @@ class LanguageTableScene:
         """(position (3,), orientation as roll, pitch, yaw (3,)) of a block or the pole."""
         position, orientation = self.client.getBasePositionAndOrientation(self._object_ids[name])
         return np.asarray(position), np.asarray(self.client.getEulerFromQuaternion(orientation))
-
-    def object_speed(self, name: str) -> tuple[float, float]:
-        """(linear speed, angular speed) of a block or the pole."""
-        linear, angular = self.client.getBaseVelocity(self._object_ids[name])
-        return float(np.linalg.norm(linear)), float(np.linalg.norm(angular))
 
     def object_aabb(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         low, high = self.client.getAABB(self._object_ids[name])

@@ -1,0 +1,143 @@
+"""`extract-slots`: a trained SAVi + an image dataset -> a new dataset of per-frame slots (no images).
+
+SAVi runs recurrently over each WHOLE episode, frame after frame, as it does at inference; the world-model and
+action-decoder stages then train on these slots. The output holds `observation.slots` (K x D float32),
+`observation.state`, `action`, the task and, if the source has it, `episode_seed`, but no images: LeRobot applies
+one window of delta indices to every observation key, so images left in would be decoded for nothing at every
+training sample. The source dataset is only read.
+"""
+
+import argparse
+
+import numpy as np
+from tqdm import tqdm
+
+from .arguments import add_output_arguments, output_target
+from .features import ACTION_KEY, EPISODE_SEED_KEY, FPS, IMAGE_KEY, STATE_KEY
+from .writer import OutputTarget, ResumableDatasetWriter
+
+SLOTS_KEY = "observation.slots"
+CARRIED_KEYS = (STATE_KEY, ACTION_KEY, EPISODE_SEED_KEY)
+
+
+def slots_features(source_features: dict, num_slots: int, slot_dim: int) -> dict:
+    features = {SLOTS_KEY: {"dtype": "float32", "shape": (num_slots, slot_dim), "names": ["slot", "channel"]}}
+    features.update({key: source_features[key] for key in CARRIED_KEYS if key in source_features})
+    return features
+
+
+def extract_slots(
+    savi_checkpoint: str,
+    source_repo_id: str,
+    source_root: str | None,
+    target: OutputTarget,
+    image_key: str = IMAGE_KEY,
+    batch_episodes: int = 8,
+    device: str = "cpu",
+    resume: bool = False,
+    checkpoint_every: int = 100,
+) -> int:
+    """Write the slots dataset; returns the number of episodes written."""
+    import torch
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_slotwm.modeling_slotwm import load_savi
+
+    if batch_episodes < 1:
+        raise ValueError(f"--batch-episodes must be >= 1, got {batch_episodes}")
+    savi, _ = load_savi(savi_checkpoint)
+    savi.to(device)
+    source = LeRobotDataset(source_repo_id, root=source_root)
+    if image_key not in source.meta.features:
+        raise ValueError(f"{source.root}: the dataset has no {image_key!r} feature (it has {sorted(source.meta.features)})")
+    height, width = source.meta.features[image_key]["shape"][:2]
+    size = savi.config.image_size
+    if (height, width) != (size, size):
+        raise ValueError(
+            f"{source.root}: {image_key!r} is {height}x{width}, but the SAVi of {savi_checkpoint} was trained on "
+            f"{size}x{size} frames; make the dataset at that size (`slotwm-data collect/convert --image-size {size} {size}`)"
+        )
+    if source.meta.fps != FPS:
+        raise ValueError(f"{source.root}: fps is {source.meta.fps}, Language-Table datasets are {FPS} fps")
+    features = slots_features(source.meta.features, savi.config.num_slots, savi.config.slot_dim)
+    settings = {"command": "extract-slots", "savi": str(savi_checkpoint), "source": str(source.root),
+                "image_key": image_key}  # fmt: skip
+    episodes = source.meta.episodes
+    total = source.meta.total_episodes
+    with ResumableDatasetWriter({"train": target}, features, False, settings, resume, checkpoint_every) as writer:
+        progress = tqdm(total=total, initial=writer.cursor, unit="episode", desc="extract-slots")
+        with progress:
+            for first in range(writer.cursor, total, batch_episodes):
+                batch = range(first, min(first + batch_episodes, total))
+                samples = [
+                    [source[i] for i in range(episodes[e]["dataset_from_index"], episodes[e]["dataset_to_index"])]
+                    for e in batch
+                ]
+                slots = _encode_episodes(savi, [[s[image_key] for s in ep] for ep in samples], device, torch)
+                for episode_samples, episode_slots in zip(samples, slots, strict=True):
+                    writer.add_episode("train", _frames(episode_samples, episode_slots, features))
+                writer.advance(batch[-1] + 1)
+                progress.update(len(batch))
+    return total
+
+
+def _encode_episodes(savi, episodes: list[list], device: str, torch) -> list[np.ndarray]:
+    """Run SAVi over several whole episodes at once, frame by frame; shorter episodes are padded with their last
+    frame (those slots are dropped). Returns one (T_e, K, D) float32 array per episode."""
+    lengths = [len(frames) for frames in episodes]
+    padded = torch.stack([torch.stack(frames + [frames[-1]] * (max(lengths) - len(frames))) for frames in episodes])
+    padded = padded.to(device) * 2 - 1  # (E, T, 3, H, W) in [-1, 1]
+    with torch.no_grad():
+        state = savi.initial_state(len(episodes))
+        per_frame = []
+        for t in range(padded.shape[1]):
+            slots, _, state = savi.step(padded[:, t], state)
+            per_frame.append(slots)
+        slots = torch.stack(per_frame, dim=1).cpu().numpy().astype(np.float32)
+    return [slots[e, :length] for e, length in enumerate(lengths)]
+
+
+def _frames(samples: list[dict], slots: np.ndarray, features: dict) -> list[dict]:
+    carried = [key for key in CARRIED_KEYS if key in features]
+    return [
+        {
+            SLOTS_KEY: slots[t],
+            # LeRobot hands 1-element features back as scalars: restore the declared shape.
+            **{key: sample[key].numpy().reshape(features[key]["shape"]) for key in carried},
+            "task": sample["task"],
+        }
+        for t, sample in enumerate(samples)
+    ]
+
+
+def register(subcommands: argparse._SubParsersAction) -> None:
+    parser = subcommands.add_parser(
+        "extract-slots",
+        help="Trained SAVi + image dataset -> slots dataset for the world-model and action-decoder stages.",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--savi", required=True, help="A slotwm checkpoint (pretrained_model folder or hub id).")
+    parser.add_argument("--dataset-repo-id", required=True, help="Repo id of the source image dataset.")
+    parser.add_argument("--dataset-root", default=None, help="Local folder of the source dataset.")
+    parser.add_argument("--image-key", default=IMAGE_KEY, help=f"Camera feature SAVi reads (default: {IMAGE_KEY}).")
+    parser.add_argument("--batch-episodes", type=int, default=8, help="Episodes encoded together (default: 8).")
+    parser.add_argument("--device", default="cpu", help="Torch device (default: cpu).")
+    add_output_arguments(parser)
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> None:
+    target = output_target(args)
+    written = extract_slots(
+        args.savi,
+        args.dataset_repo_id,
+        args.dataset_root,
+        target,
+        image_key=args.image_key,
+        batch_episodes=args.batch_episodes,
+        device=args.device,
+        resume=args.resume,
+        checkpoint_every=args.checkpoint_every,
+    )
+    print(f"Wrote the slots of {written} episodes to {target.root}")

@@ -1,0 +1,97 @@
+"""The whole pipeline through the commands a user types: collect -> lerobot-train (savi) -> extract-slots ->
+lerobot-train (world_model) -> lerobot-train (action_decoder) -> lerobot-eval on our simulator. Tiny sizes, a few
+steps each: this checks that the pieces fit together, not that the policy is good (that is a benchmark)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+SIZE = 32
+BIN = Path(sys.executable).parent
+TINY_SAVI = [
+    f"--policy.savi.image_size={SIZE}", "--policy.savi.num_slots=3", "--policy.savi.slot_dim=16",
+    "--policy.savi.encoder_channels=8", "--policy.savi.encoder_mlp_dim=16", "--policy.savi.slot_mlp_dim=32",
+    "--policy.savi.init_mlp_dim=32", "--policy.savi.predictor_num_heads=2", "--policy.savi.predictor_ff_dim=32",
+    "--policy.savi.predictor_lstm_dim=16", "--policy.savi.decoder_channels=8", "--policy.savi.clip_len=3",
+]  # fmt: skip
+TINY_WORLD_MODEL = [
+    "--policy.world_model.history=3", "--policy.world_model.rollout=2", "--policy.world_model.d_model=16",
+    "--policy.world_model.num_layers=1", "--policy.world_model.num_heads=2", "--policy.world_model.ff_dim=32",
+]  # fmt: skip
+TINY_DECODER = ["--policy.action_decoder.num_future=2", "--policy.action_decoder.num_layers=1",
+                "--policy.action_decoder.num_heads=2", "--policy.action_decoder.ff_dim=16"]  # fmt: skip
+
+
+def run(command: list[str], timeout=300) -> str:
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"}
+    result = subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=env)
+    assert result.returncode == 0, f"{command[0]} failed:\n{result.stdout[-3000:]}\n{result.stderr[-6000:]}"
+    return result.stdout + result.stderr
+
+
+def train(stage: str, dataset_root: Path, output_dir: Path, *extra: str) -> Path:
+    run([
+        str(BIN / "lerobot-train"), "--policy.type=slotwm", f"--policy.stage={stage}", "--policy.device=cpu",
+        "--policy.push_to_hub=false", f"--dataset.repo_id=local/{dataset_root.name}", f"--dataset.root={dataset_root}",
+        f"--output_dir={output_dir}", "--steps=2", "--batch_size=2", "--num_workers=0", "--save_freq=2",
+        "--log_freq=1", "--wandb.enable=false", *TINY_SAVI, *extra,
+    ])  # fmt: skip
+    checkpoint = output_dir / "checkpoints" / "last" / "pretrained_model"
+    assert (checkpoint / "model.safetensors").is_file()
+    return checkpoint
+
+
+@pytest.fixture(scope="module")
+def oracle_demos(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("data") / "demos"
+    run([
+        str(BIN / "slotwm-data"), "collect", "--task=block2block", "--episodes=2", "--max-steps=12", "--keep-failures",
+        "--image-size", str(SIZE), str(SIZE), "--storage=image", "--repo-id=local/demos", f"--root={root}",
+    ])  # fmt: skip
+    return root
+
+
+def test_three_stages_train_with_lerobot_train_and_the_result_runs_in_lerobot_eval(oracle_demos, tmp_path, tiny_t5):
+    savi = train("savi", oracle_demos, tmp_path / "savi")
+
+    slots_root = tmp_path / "slots"
+    run([str(BIN / "slotwm-data"), "extract-slots", f"--savi={savi}", "--dataset-repo-id=local/demos",
+         f"--dataset-root={oracle_demos}", "--repo-id=local/slots", f"--root={slots_root}"])  # fmt: skip
+    slots = LeRobotDataset("local/slots", root=slots_root)
+    demos = LeRobotDataset("local/demos", root=oracle_demos)
+    assert slots.meta.total_frames == demos.meta.total_frames
+    assert "observation.images.rgb" not in slots.meta.features
+    assert tuple(slots[0]["observation.slots"].shape) == (3, 16)
+    assert slots[0]["task"] == demos[0]["task"]
+
+    text = f"--policy.text_encoder={tiny_t5}"
+    world_model = train("world_model", slots_root, tmp_path / "wm", text, f"--policy.init_from={savi}", *TINY_WORLD_MODEL)
+    policy = train("action_decoder", slots_root, tmp_path / "ad", text, f"--policy.init_from={world_model}",
+                   *TINY_WORLD_MODEL, *TINY_DECODER)  # fmt: skip
+
+    eval_dir = tmp_path / "eval"
+    run([
+        str(BIN / "lerobot-eval"), f"--policy.path={policy}", "--policy.device=cpu", "--env.type=language_table",
+        f"--env.observation_height={SIZE}", f"--env.observation_width={SIZE}", "--env.episode_length=3",
+        "--eval.n_episodes=2", "--eval.batch_size=2", "--eval.use_async_envs=false", f"--output_dir={eval_dir}",
+    ])  # fmt: skip
+    info = json.loads((eval_dir / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 2
+
+
+def test_world_model_stage_on_an_image_dataset_fails_with_a_clear_message(oracle_demos, tmp_path, tiny_t5):
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    result = subprocess.run(
+        [str(BIN / "lerobot-train"), "--policy.type=slotwm", "--policy.stage=world_model", "--policy.device=cpu",
+         "--policy.push_to_hub=false", "--dataset.repo_id=local/demos", f"--dataset.root={oracle_demos}",
+         f"--output_dir={tmp_path / 'out'}", "--steps=1", "--num_workers=0", "--wandb.enable=false",
+         f"--policy.text_encoder={tiny_t5}", *TINY_SAVI],
+        capture_output=True, text=True, timeout=300, env=env,
+    )  # fmt: skip
+    assert result.returncode != 0
+    assert "extract-slots" in result.stderr
