@@ -100,9 +100,7 @@ def main():
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     device = torch.device(args.device)
-    print(
-        f"device={device} threads={args.threads} batch={args.batch} iterations={args.iterations} torch={torch.__version__}"
-    )
+    print(f"torch {torch.__version__}, device={device}, threads={args.threads}, batch={args.batch}")
     print(f"{'size':6} {'model':14} {'params':>9} {'items':>6} {'fwd s/it':>9} {'fwd+bwd s/it':>13} {'per second':>16}")
     for size in args.sizes:
         for name, module, step, samples, unit in benchmarks(size, BATCHES[args.batch], device):

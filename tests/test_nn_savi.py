@@ -3,7 +3,7 @@ import torch
 
 from lerobot_slotwm.nn.savi import SAVi, SAViConfig
 
-torch.set_num_threads(2)
+torch.set_num_threads(1)  # 2 threads on a shared 2-core machine run 20x slower
 
 
 def tiny_config(**overrides) -> SAViConfig:

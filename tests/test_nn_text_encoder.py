@@ -7,7 +7,7 @@ from transformers import BertConfig, BertModel, PreTrainedTokenizerFast, T5Confi
 
 from lerobot_slotwm.nn.text_encoder import FrozenTextEncoder
 
-torch.set_num_threads(2)
+torch.set_num_threads(1)  # 2 threads on a shared 2-core machine run 20x slower
 
 WORDS = ["push", "the", "red", "moon", "blue", "cube", "to", "left", "of", "board", "star"]
 

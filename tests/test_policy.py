@@ -196,3 +196,66 @@ def test_stage_delta_indices():
     assert config.observation_delta_indices == list(range(-5, 1)) and config.action_delta_indices == [0]
     with pytest.raises(ValueError, match="savi"):
         SlotWMConfig(device="cpu", stage="everything")
+
+
+class RecordingHub:
+    """Stands in for the Hugging Face hub client (no machine here reaches the hub): `upload_folder` keeps what it
+    receives under `store/<repo_id>/`, `hf_hub_download` serves it back."""
+
+    def __init__(self, store):
+        self.store = store
+        self.uploads = []
+
+    def api(self, *args, **kwargs):
+        return self
+
+    def create_repo(self, repo_id, **kwargs):
+        return type("RepoUrl", (), {"repo_id": repo_id})()
+
+    def upload_folder(self, repo_id, folder_path, allow_patterns=None, ignore_patterns=None, **kwargs):
+        import fnmatch
+        import shutil
+        from pathlib import Path
+
+        for path in Path(folder_path).rglob("*"):
+            name = path.relative_to(folder_path).as_posix()
+            allowed = allow_patterns is None or any(fnmatch.fnmatch(name, p) for p in allow_patterns)
+            ignored = any(fnmatch.fnmatch(name, p) for p in ignore_patterns or [])
+            if path.is_file() and allowed and not ignored:
+                (self.store / repo_id / name).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(path, self.store / repo_id / name)
+                self.uploads.append((repo_id, name))
+        url = type("Url", (), {"url": f"hub://{repo_id}"})()
+        return type("CommitInfo", (), {"repo_url": url})()
+
+    def hf_hub_download(self, repo_id, filename, **kwargs):
+        path = self.store / repo_id / filename
+        if not path.is_file():
+            raise FileNotFoundError(path)
+        return str(path)
+
+
+def test_push_to_hub_uploads_config_weights_and_processors_and_loads_back(stage_checkpoints, tmp_path, monkeypatch):
+    import lerobot.utils.hub
+
+    import lerobot_slotwm.modeling_slotwm as modeling
+    from lerobot_slotwm.processor_slotwm import make_slotwm_pre_post_processors
+
+    root, _, policies = stage_checkpoints
+    hub = RecordingHub(tmp_path / "hub")
+    monkeypatch.setattr(lerobot.utils.hub, "HfApi", hub.api)
+    monkeypatch.setattr(modeling, "hf_hub_download", hub.hf_hub_download)
+
+    policy = policies["action_decoder"]
+    policy.push_to_hub("user/slotwm-tiny")
+    for processor in make_slotwm_pre_post_processors(policy.config, dataset_stats=None):
+        processor.push_to_hub("user/slotwm-tiny")
+    received = {name for repo, name in hub.uploads if repo == "user/slotwm-tiny"}
+    assert {"config.json", "model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json"} <= received
+
+    loaded = SlotWMPolicy.from_pretrained(hub.store / "user/slotwm-tiny")
+    for name, tensor in policy.state_dict().items():
+        assert torch.equal(loaded.state_dict()[name], tensor), name
+    # A later stage can start from a hub id as well as from a folder.
+    continued = SlotWMPolicy(make_config("action_decoder", policy.config.text_encoder, init_from="user/slotwm-tiny"))
+    assert torch.equal(continued.world_model.slot_out.weight, policy.world_model.slot_out.weight)

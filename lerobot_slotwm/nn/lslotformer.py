@@ -3,7 +3,9 @@
 SlotFormer (Wu et al. 2023) predicts the next frame's slots from the slots of the last T frames
 with a transformer over all T*K slot tokens. The paper adds the instruction: its sentence
 embedding (frozen T5-base, 768-d) is projected and given to a cross-attention in every layer, so
-the predicted future follows the instruction instead of the scene's natural flow.
+the predicted future follows the instruction instead of the scene's natural flow. (With a single
+context token the attention weights are all 1, so each layer's cross-attention adds a learned
+function of the instruction to every slot token.)
 
 Two choices keep the model equivariant to the order of the slots (slots have no fixed order):
 positions are encoded over time only, the same for every slot of a frame, and attention is full

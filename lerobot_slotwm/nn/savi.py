@@ -27,11 +27,11 @@ DECODER_KINDS = ("broadcast",)
 
 @dataclass
 class SAViConfig:
-    """Sizes of SAVi. The defaults are the paper's (64 x 64 frames, 6 slots of 128)."""
+    """Sizes of SAVi. The defaults are the paper's sizes (6 slots of 128) at 64 x 64 frames."""
 
     num_slots: int = 6
     slot_dim: int = 128
-    # Square frames of this many pixels. The paper's table is for 128; 64 is what it trains at.
+    # Side of the square frames (the paper's encoder table is for 128 px; 128 is allowed).
     image_size: int = 64
     encoder_channels: int = 64
     encoder_kernel_size: int = 5

@@ -218,12 +218,16 @@ class LanguageTableEnv(gym.Env):
             self._place(effector_xy, poses)
             if not self._objects_settled():
                 continue
-            episode_goal = goal or tasks.sample_goal(
-                self.task,
-                self._scene.block_names,
-                self.object_positions(),
-                self.np_random,
-                self.success_threshold,
+            episode_goal = (
+                goal
+                if goal is not None
+                else tasks.sample_goal(
+                    self.task,
+                    self._scene.block_names,
+                    self.object_positions(),
+                    self.np_random,
+                    self.success_threshold,
+                )
             )
             if episode_goal is not None:
                 return episode_goal

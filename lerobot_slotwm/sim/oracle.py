@@ -29,9 +29,6 @@ BLOCK_RADIUS = 0.027  # a circle around any block footprint (the moon's half len
 POLE_RADIUS = 0.006
 FREE_SPACE_MARGIN = 0.008  # extra gap the pusher keeps from objects it must not touch
 BLOCK_PATH_MARGIN = 0.01  # extra gap the pushed block keeps from other objects
-# The block's detours stay this far inside the workspace, so the pusher can still get behind it.
-BLOCK_DETOUR_MIN_XY = WORKSPACE_MIN_XY + 0.04
-BLOCK_DETOUR_MAX_XY = WORKSPACE_MAX_XY - 0.04
 
 PRE_PUSH_DISTANCES = (0.05, 0.06, 0.07, 0.08)  # behind the block centre, first choice first
 # When no pre-push point is reachable (a block against the workspace edge), push along the nearest of
@@ -41,6 +38,9 @@ PUSH_ROTATIONS = tuple(np.deg2rad(angle) for angle in (0, 30, -30, 60, -60, 90, 
 # 0.173 to its base (measured in the scene: a target at x = 0.15, y = 0 leaves the effector at 0.173).
 PUSHER_REACH_MIN_XY = np.array([0.18, WORKSPACE_MIN_XY[1] + 0.005])
 PUSHER_REACH_MAX_XY = WORKSPACE_MAX_XY - 0.005
+# The block's detours keep a pre-push distance inside that, so the pusher can get behind it from any side.
+BLOCK_DETOUR_MIN_XY = PUSHER_REACH_MIN_XY + PRE_PUSH_DISTANCES[0]
+BLOCK_DETOUR_MAX_XY = PUSHER_REACH_MAX_XY - PRE_PUSH_DISTANCES[0]
 PRE_PUSH_TOLERANCE = 0.01  # the pusher is "at" the pre-push point within this distance
 APPROACH_DISTANCE = 0.03  # from the pre-push point the pusher closes in to this distance behind the centre, then pushes
 LATERAL_GAIN = 0.5  # each pushing step removes this fraction of the pusher's offset from the push line
@@ -91,8 +91,8 @@ class ScriptedOracle:
                 self._pushing = True
             else:
                 centres, radii = self._pusher_obstacles(positions)
-                waypoint = _shortest_path(effector, pre_push, centres, radii, PUSHER_REACH_MIN_XY, PUSHER_REACH_MAX_XY)[0]
-                return self._action_toward(effector, waypoint, self.max_step)
+                path = _shortest_path(effector, pre_push, centres, radii, PUSHER_REACH_MIN_XY, PUSHER_REACH_MAX_XY)
+                return self._action_toward(effector, _walk(effector, path, self.max_step), self.max_step)
 
         self._push_history.append(block)
         return self._action_toward(effector, effector + self._push_motion(effector, block, push_direction, speed), self.max_step)
@@ -214,6 +214,18 @@ def _shortest_path(start, goal, centres, radii, min_xy, max_xy) -> list[np.ndarr
     while path[-1] != 0:
         path.append(previous[path[-1]])
     return [nodes[index] for index in reversed(path[:-1])]
+
+
+def _walk(start: np.ndarray, path: list[np.ndarray], length: float) -> np.ndarray:
+    """The point `length` along the polyline from `start` through `path` (its end if shorter)."""
+    position = start
+    for point in path:
+        segment = np.linalg.norm(point - position)
+        if segment >= length:
+            return position + (point - position) * (length / segment)
+        length -= segment
+        position = point
+    return position
 
 
 def _segments_clear(a, b, centres, radii) -> np.ndarray:

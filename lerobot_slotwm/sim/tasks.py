@@ -182,8 +182,9 @@ class Goal:
             away = _unit(_xy(positions, self.pushed) - reference, fallback=self.start[self.pushed] - reference)
             return reference + away * 0.5 * self.threshold
         if self.family == "block2blockrelative":
-            middle = 0.5 * sum(BLOCK_RELATIVE_SEGMENT)
-            return _xy(positions, self.reference) + middle * self.offset
+            # The segment's far end: nearer ends lie so close to the reference block (0.028 from it on a
+            # diagonal) that the pushed block would brush it on the way in.
+            return _xy(positions, self.reference) + BLOCK_RELATIVE_SEGMENT[1] * self.offset
         if self.family == "block2absolute":
             return np.clip(self.goal_xy, ABSOLUTE_REACHABLE_MIN_XY, ABSOLUTE_REACHABLE_MAX_XY)
         return self.goal_xy.copy()
