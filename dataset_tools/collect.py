@@ -1,7 +1,7 @@
 """`collect`: scripted-oracle demonstrations in our PyBullet simulator -> LeRobotDataset v3.
 
 Attempt number i runs with seed `--seed + i`, in one of `--workers` simulator processes; attempts come
-back in order, so the dataset does not depend on the number of workers. Every frame carries its
+back in order, so the dataset does not depend on the number of workers (up to float rounding). Every frame carries its
 episode's seed (`episode_seed`): `rollout.run_oracle_episode(env, ScriptedOracle(env), seed)` replays it.
 Runs with different `--seed` values share episodes unless the seeds are further apart than the number
 of attempts.

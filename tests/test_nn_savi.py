@@ -3,7 +3,6 @@ import torch
 
 from lerobot_slotwm.nn.savi import SAVi, SAViConfig
 
-torch.set_num_threads(1)  # 2 threads on a shared 2-core machine run 20x slower
 
 
 def tiny_config(**overrides) -> SAViConfig:

@@ -3,7 +3,6 @@ import torch
 
 from lerobot_slotwm.nn.lslotformer import LSlotFormer, WorldModelConfig, temporal_position_encoding
 
-torch.set_num_threads(1)  # 2 threads on a shared 2-core machine run 20x slower
 
 SLOT_DIM, TEXT_DIM = 16, 8
 
