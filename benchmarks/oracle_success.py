@@ -1,7 +1,7 @@
 """Measure the scripted oracle's success rate and episode length per task family and block set.
 
-The oracle only reads the simulator's state, never the camera, so episodes render tiny images to
-spend the time on physics. Episode i of every (family, block set) uses seed `--seed + i`.
+Episode i of every (family, block set) uses seed `--seed + i`; the numbers are the same for any
+`--workers`. The episodes render tiny images: the oracle never looks at the camera.
 
     python benchmarks/oracle_success.py --episodes 100 --workers 2 --out outputs/oracle_success.md
 """
@@ -17,40 +17,26 @@ from pathlib import Path
 from tqdm import tqdm
 
 from lerobot_slotwm.sim.blocks import BLOCK_SETS
-from lerobot_slotwm.sim.env import LanguageTableEnv
-from lerobot_slotwm.sim.oracle import ScriptedOracle
+from lerobot_slotwm.sim.oracle import measure_oracle
 from lerobot_slotwm.sim.tasks import FAMILIES
 
-RENDER_SIZE = (18, 32)  # height, width: the oracle ignores the image
+# Seeds run in chunks of consecutive seeds, each chunk in a fresh env (see `measure_oracle`), so the
+# numbers do not depend on how chunks land on workers.
+CHUNK_SIZE = 10
 
-_worker_envs: dict[tuple[str, str], tuple[LanguageTableEnv, ScriptedOracle]] = {}
 
-
-def run_episode(job: tuple[str, str, int, int]) -> tuple[str, str, bool, int]:
-    """One seeded oracle episode -> (family, block set, success, steps taken)."""
-    family, block_set, seed, max_steps = job
-    if (family, block_set) not in _worker_envs:
-        env = LanguageTableEnv(
-            task=family,
-            blocks=block_set,
-            render_height=RENDER_SIZE[0],
-            render_width=RENDER_SIZE[1],
-            max_episode_steps=max_steps,
-        )
-        _worker_envs[family, block_set] = (env, ScriptedOracle(env))
-    env, oracle = _worker_envs[family, block_set]
-    env.reset(seed=seed)
-    oracle.reset()
-    for step in range(1, max_steps + 1):
-        _, _, terminated, truncated, info = env.step(oracle.act())
-        if terminated or truncated:
-            return family, block_set, bool(info["is_success"]), step
-    return family, block_set, False, max_steps
+def run_chunk(job: tuple[str, str, int, int, int]) -> tuple[str, str, list[tuple[bool, int]]]:
+    family, block_set, first_seed, episodes, max_steps = job
+    return family, block_set, measure_oracle(family, block_set, episodes, seed=first_seed, max_steps=max_steps)
 
 
 def markdown_table(results: dict[tuple[str, str], list[tuple[bool, int]]], families, block_sets) -> str:
     columns = ("success", "mean steps (successes)", "mean steps (all)")
-    header = "| family | " + " | ".join(f"{block_set} blocks: {column}" for block_set in block_sets for column in columns) + " |"
+    header = (
+        "| family | "
+        + " | ".join(f"{block_set} blocks: {column}" for block_set in block_sets for column in columns)
+        + " |"
+    )
     rows = [header, "|---|" + "---|" * len(columns) * len(block_sets)]
     for family in families:
         cells = []
@@ -60,7 +46,11 @@ def markdown_table(results: dict[tuple[str, str], list[tuple[bool, int]]], famil
             rate = len(success_steps) / len(episodes)
             mean_success_steps = f"{sum(success_steps) / len(success_steps):.1f}" if success_steps else "-"
             mean_steps = sum(steps for _, steps in episodes) / len(episodes)
-            cells += [f"{len(success_steps)}/{len(episodes)} ({100 * rate:.0f}%)", mean_success_steps, f"{mean_steps:.1f}"]
+            cells += [
+                f"{len(success_steps)}/{len(episodes)} ({100 * rate:.0f}%)",
+                mean_success_steps,
+                f"{mean_steps:.1f}",
+            ]
         rows.append(f"| {family} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
@@ -95,25 +85,29 @@ def parse_args(argv=None) -> argparse.Namespace:
 def main(argv=None) -> None:
     args = parse_args(argv)
     jobs = [
-        (family, block_set, args.seed + episode, args.max_steps)
+        (family, block_set, first_seed, min(CHUNK_SIZE, args.seed + args.episodes - first_seed), args.max_steps)
         for block_set in args.blocks
         for family in args.families
-        for episode in range(args.episodes)
+        for first_seed in range(args.seed, args.seed + args.episodes, CHUNK_SIZE)
     ]
     results: dict[tuple[str, str], list[tuple[bool, int]]] = {
         (family, block_set): [] for family in args.families for block_set in args.blocks
     }
     started = time.perf_counter()
-    with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
-        for family, block_set, success, steps in tqdm(
-            pool.imap_unordered(run_episode, jobs), total=len(jobs), desc="oracle episodes"
-        ):
-            results[family, block_set].append((success, steps))
+    total = args.episodes * len(args.families) * len(args.blocks)
+    with (
+        multiprocessing.get_context("spawn").Pool(args.workers) as pool,
+        tqdm(total=total, desc="oracle episodes") as bar,
+    ):
+        for family, block_set, chunk_results in pool.imap_unordered(run_chunk, jobs):
+            results[family, block_set].extend(chunk_results)
+            bar.update(len(chunk_results))
     minutes = (time.perf_counter() - started) / 60
 
     command = "python benchmarks/oracle_success.py " + " ".join(sys.argv[1:] if argv is None else argv)
     report = (
-        f"Scripted oracle, {args.episodes} seeded episodes per cell (seeds {args.seed}..{args.seed + args.episodes - 1}), "
+        f"Scripted oracle, {args.episodes} seeded episodes per cell "
+        f"(seeds {args.seed}..{args.seed + args.episodes - 1}), "
         f"at most {args.max_steps} steps ('all' counts a failed episode at the step limit).\n"
         f"Command: `{command}` ({minutes:.1f} min, {args.workers} workers)\n\n"
         + markdown_table(results, args.families, args.blocks)

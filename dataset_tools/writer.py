@@ -32,6 +32,12 @@ if TYPE_CHECKING:
 PROGRESS_FILE = "progress.json"
 # Files LeRobot rewrites in place at every saved episode; all others are written once and never changed.
 REWRITTEN_METADATA = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")
+# Video: frames go straight to LeRobot's encoder thread instead of through PNG files (3x faster).
+# LeRobot drops a frame when that queue stays full for 0.1 s; a queue this long never fills, and it
+# holds at most one episode, which is in memory anyway.
+VIDEO_WRITING_OPTIONS = {"streaming_encoding": True, "encoder_queue_maxsize": 100_000}
+# Images: PNG compression runs in threads (Pillow releases the GIL while it compresses).
+IMAGE_WRITING_OPTIONS = {"image_writer_threads": 2}
 # The writer never decodes video; naming a backend spares LeRobot probing torchcodec at every (re)open.
 VIDEO_BACKEND = "pyav"
 
@@ -128,8 +134,12 @@ class ResumableDatasetWriter:
             root=self._dataset_root(name),
             robot_type=ROBOT_TYPE,
             use_videos=self.use_videos,
-            video_backend=VIDEO_BACKEND,
+            **self._writing_options(),
         )
+
+    def _writing_options(self) -> dict:
+        options = VIDEO_WRITING_OPTIONS if self.use_videos else IMAGE_WRITING_OPTIONS
+        return {**options, "video_backend": VIDEO_BACKEND}
 
     def _open_from_checkpoint(self, progress: dict) -> None:
         if progress["settings"] != self.settings:
@@ -234,7 +244,7 @@ class ResumableDatasetWriter:
         if self.episode_counts[name] == 0:  # LeRobot cannot resume a dataset without episodes
             shutil.rmtree(root, ignore_errors=True)
             return self._create(name)
-        return _lerobot_dataset_class().resume(self.outputs[name].repo_id, root=root, video_backend=VIDEO_BACKEND)
+        return _lerobot_dataset_class().resume(self.outputs[name].repo_id, root=root, **self._writing_options())
 
     # -- closing -----------------------------------------------------------------------------------
 

@@ -9,7 +9,7 @@ import io
 import json
 import struct
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -101,9 +101,16 @@ class FixtureEpisode:
     effector: np.ndarray  # (T, 2) float32
     target: np.ndarray  # (T, 2) float32
     instruction: bytes  # UTF-8 (or not, for the error tests)
+    _jpegs: list[bytes] | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
         return len(self.actions)
+
+    def jpegs(self) -> list[bytes]:
+        """The images as stored, encoded once (an episode written many times is encoded once)."""
+        if self._jpegs is None:
+            self._jpegs = [jpeg(image) for image in self.images]
+        return self._jpegs
 
 
 def smooth_image(height: int, width: int, step: int, seed: int) -> np.ndarray:
@@ -158,7 +165,7 @@ def encode_episode(episode: FixtureEpisode, episode_id: str) -> bytes:
             "steps/is_last": int64_feature(flags_last),
             "steps/is_terminal": int64_feature(flags_last),
             "steps/reward": float_feature(np.zeros(num_steps)),
-            "steps/observation/rgb": bytes_feature([jpeg(image) for image in episode.images]),
+            "steps/observation/rgb": bytes_feature(episode.jpegs()),
             "steps/observation/instruction": int64_feature(codes.reshape(-1)),
             "steps/observation/effector_translation": float_feature(episode.effector.reshape(-1)),
             "steps/observation/effector_target_translation": float_feature(episode.target.reshape(-1)),

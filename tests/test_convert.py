@@ -150,7 +150,7 @@ def test_video_storage_round_trips(tmp_path):
     episodes = [make_episode(5, 64, 64, seed=i) for i in range(2)]
     source = write_rlds_dataset(tmp_path / "tfds", {"train": episodes}, num_shards=1)
     root = tmp_path / "out"
-    convert(source, OutputTarget("test/language_table", root), use_videos=True, workers=0)
+    convert(source, OutputTarget("test/language_table", root), use_videos=True, workers=0, checkpoint_every=1)
     dataset = load(root)
     assert dataset.meta.video_keys == ["observation.images.rgb"]
     assert (root / "videos").is_dir()

@@ -1,5 +1,7 @@
 """The scripted oracle solves seeded episodes of every family with small, bounded actions."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -85,7 +87,7 @@ def test_planned_path_goes_around_a_circle_in_the_way():
     path = _shortest_path(start, goal, centres, radii, tasks.WORKSPACE_MIN_XY, tasks.WORKSPACE_MAX_XY)
     np.testing.assert_allclose(path[-1], goal)
     points = np.array([start, *path])
-    for a, b in zip(points[:-1], points[1:]):
+    for a, b in itertools.pairwise(points):
         t = np.clip(np.dot(centres[0] - a, b - a) / np.dot(b - a, b - a), 0, 1)
         assert np.linalg.norm(a + t * (b - a) - centres[0]) >= 0.05 - 1e-9
     length = np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1))

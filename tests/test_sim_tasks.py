@@ -65,7 +65,7 @@ def test_naming_drops_the_short_form_whose_word_is_shared():
 
 
 def test_bad_block_name_is_rejected_with_the_valid_words():
-    with pytest.raises(ValueError, match="purple_moon.*colour in"):
+    with pytest.raises(ValueError, match=r"purple_moon.*colour in"):
         tasks.describe_block("purple_moon", FOUR_BLOCKS, np.random.default_rng(0))
 
 
@@ -174,7 +174,10 @@ def test_block2blockrelative_segment_rule():
 def test_block2blockrelative_fails_when_the_target_block_moved_too_far():
     start = {"red_moon": xy(0.3, 0.2), "blue_cube": xy(0.4, 0.1)}
     goal = sample_where(
-        "block2blockrelative", ("red_moon", "blue_cube"), start, lambda g: g.pushed == "red_moon" and g.direction == "up"
+        "block2blockrelative",
+        ("red_moon", "blue_cube"),
+        start,
+        lambda g: g.pushed == "red_moon" and g.direction == "up",
     )
     for blue_motion, expected in [(0.03, True), (0.06, False)]:
         blue = start["blue_cube"] + xy(0.0, blue_motion)
@@ -198,7 +201,12 @@ def test_block2relative_goal_is_start_plus_displacement():
 
 
 def test_separate_goal_lies_beyond_the_neighbours_centroid():
-    start = {"red_moon": xy(0.35, 0.0), "blue_cube": xy(0.35, 0.05), "green_star": xy(0.40, 0.0), "yellow_star": xy(0.5, -0.2)}
+    start = {
+        "red_moon": xy(0.35, 0.0),
+        "blue_cube": xy(0.35, 0.05),
+        "green_star": xy(0.40, 0.0),
+        "yellow_star": xy(0.5, -0.2),
+    }
     blocks = tuple(start)
     goal = sample_where("separate", blocks, start, lambda g: g.pushed == "red_moon")
     assert goal.reference in ("blue_cube", "green_star")  # the far yellow star is no neighbour

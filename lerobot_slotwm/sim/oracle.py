@@ -13,22 +13,23 @@ simpler planner that is honest about its success rate (see benchmarks/oracle_suc
 4. Slow down near the goal so the block does not overshoot.
 
 It reads the env only through `goal`, `object_positions()`, `effector_xy()` and
-`effector_target_xy()`.
+`effector_target_xy()`. `measure_oracle` runs it over seeded episodes and reports its success.
 """
 
 import numpy as np
 
+from lerobot_slotwm.sim.env import LanguageTableEnv
 from lerobot_slotwm.sim.tasks import POLE, WORKSPACE_MAX_XY, WORKSPACE_MIN_XY
 
 MAX_STEP = 0.03  # metres per 10 Hz step, about the speed of Google's oracle
-SLOWDOWN_RADIUS = 0.1  # within this distance of the goal the pusher slows down...
-MIN_SPEED_FRACTION = 0.3  # ...to this fraction of MAX_STEP at the goal
+SLOWDOWN_RADIUS = 0.1  # within this distance of the block's next waypoint (or goal) pushing slows down...
+MIN_SPEED_FRACTION = 0.3  # ...to this fraction of MAX_STEP on arrival
 
 PUSHER_RADIUS = 0.0127
 BLOCK_RADIUS = 0.027  # a circle around any block footprint (the moon's half length is 0.026)
 POLE_RADIUS = 0.006
 FREE_SPACE_MARGIN = 0.008  # extra gap the pusher keeps from objects it must not touch
-BLOCK_PATH_MARGIN = 0.01  # extra gap the pushed block keeps from other objects
+BLOCK_PATH_MARGIN = 0.02  # extra gap the pushed block keeps from other objects
 
 PRE_PUSH_DISTANCES = (0.05, 0.06, 0.07, 0.08)  # behind the block centre, first choice first
 # When no pre-push point is reachable (a block against the workspace edge), push along the nearest of
@@ -51,6 +52,7 @@ STUCK_WINDOW = 8  # pushing steps over which the block must move at least...
 STUCK_MIN_MOTION = 0.004  # ...this far, else the push is abandoned and retried from further back
 
 RING_NODES = 12  # waypoints around each obstacle in the visibility graph
+MEASURE_RENDER_SIZE = (18, 32)  # height, width: the oracle never looks at the camera
 
 
 class ScriptedOracle:
@@ -84,7 +86,7 @@ class ScriptedOracle:
         speed = self.max_step * float(np.clip(to_waypoint / SLOWDOWN_RADIUS, MIN_SPEED_FRACTION, 1.0))
         push_direction, pre_push = self._push_from(block, _unit(block_waypoint - block), positions, goal.pushed)
 
-        if self._pushing and not self._push_still_valid(effector, block, push_direction):
+        if self._pushing and not self._keep_pushing(effector, block, push_direction):
             self._stop_pushing()
         if not self._pushing:
             if np.linalg.norm(effector - pre_push) <= PRE_PUSH_TOLERANCE:
@@ -92,10 +94,10 @@ class ScriptedOracle:
             else:
                 centres, radii = self._pusher_obstacles(positions)
                 path = _shortest_path(effector, pre_push, centres, radii, PUSHER_REACH_MIN_XY, PUSHER_REACH_MAX_XY)
-                return self._action_toward(effector, _walk(effector, path, self.max_step), self.max_step)
+                return self._action_toward(_walk(effector, path, self.max_step))
 
         self._push_history.append(block)
-        return self._action_toward(effector, effector + self._push_motion(effector, block, push_direction, speed), self.max_step)
+        return self._action_toward(effector + self._push_motion(effector, block, push_direction, speed))
 
     def _push_motion(self, effector, block, direction, speed) -> np.ndarray:
         """Advance along the push line, closing in fast while short of contact, and slide back onto the line.
@@ -104,15 +106,16 @@ class ScriptedOracle:
         pushes the block off it: the lateral offset is corrected at every step.
         """
         offset = effector - block
-        normal = np.array([-direction[1], direction[0]])
+        normal = _normal(direction)
         behind = -float(np.dot(offset, direction))
         advance = speed + max(0.0, behind - APPROACH_DISTANCE)
         return advance * direction - LATERAL_GAIN * float(np.dot(offset, normal)) * normal
 
-    def _push_still_valid(self, effector, block, direction) -> bool:
+    def _keep_pushing(self, effector, block, direction) -> bool:
+        """Whether the pusher is still behind the block and moving it; a stuck push retries from further back."""
         offset = effector - block
         behind = -float(np.dot(offset, direction))
-        lateral = abs(float(_cross(direction, offset)))
+        lateral = abs(float(np.dot(offset, _normal(direction))))
         if behind < PUSH_MIN_BEHIND or lateral > PUSH_MAX_LATERAL or np.linalg.norm(offset) > PUSH_MAX_DISTANCE:
             return False
         if len(self._push_history) >= STUCK_WINDOW:
@@ -147,7 +150,9 @@ class ScriptedOracle:
             reachable = [block - distance * rotated for distance in distances]
             reachable = [point for point in reachable if _inside(point, PUSHER_REACH_MIN_XY, PUSHER_REACH_MAX_XY)]
             for point in reachable:
-                if all(np.linalg.norm(point - positions[name]) > _object_radius(name) + PUSHER_RADIUS for name in others):
+                if all(
+                    np.linalg.norm(point - positions[name]) > _object_radius(name) + PUSHER_RADIUS for name in others
+                ):
                     return rotated, point
             if reachable:
                 return rotated, reachable[0]
@@ -159,18 +164,48 @@ class ScriptedOracle:
         radii = np.array([_object_radius(name) + PUSHER_RADIUS + FREE_SPACE_MARGIN for name in names])
         return centres, radii
 
-    def _action_toward(self, effector, point, max_length) -> np.ndarray:
-        """Delta on the effector target that brings the target to `point`, at most `max_length` from the effector."""
-        step = point - effector
-        length = np.linalg.norm(step)
-        if length > max_length:
-            step = step * (max_length / length)
-        desired = np.clip(effector + step, WORKSPACE_MIN_XY, WORKSPACE_MAX_XY)
-        action = desired - np.asarray(self.env.effector_target_xy(), dtype=np.float64)[:2]
+    def _action_toward(self, point) -> np.ndarray:
+        """The delta that moves the effector target to `point` (in the workspace), at most `max_step` long."""
+        target = np.asarray(self.env.effector_target_xy(), dtype=np.float64)[:2]
+        action = np.clip(point, WORKSPACE_MIN_XY, WORKSPACE_MAX_XY) - target
         norm = np.linalg.norm(action)
         if norm > self.max_step:
             action = action * (self.max_step / norm)
         return action.astype(np.float32)
+
+
+def measure_oracle(
+    family: str, blocks: str, episodes: int, seed: int = 0, max_steps: int = 200
+) -> list[tuple[bool, int]]:
+    """(success, steps taken) of the oracle in `episodes` episodes with seeds `seed`, `seed + 1`, ...
+
+    All episodes run in order in one fresh env (in this process), so a given call always gives the
+    same answer: a PyBullet world carries a little solver state from one episode to the next.
+    """
+    for name, value in (("episodes", episodes), ("max_steps", max_steps)):
+        if value < 1:
+            raise ValueError(f"{name} must be at least 1, got {value}")
+    env = LanguageTableEnv(
+        task=family,
+        blocks=blocks,
+        render_height=MEASURE_RENDER_SIZE[0],
+        render_width=MEASURE_RENDER_SIZE[1],
+        max_episode_steps=max_steps,
+    )
+    oracle = ScriptedOracle(env)
+    results = []
+    try:
+        for episode_seed in range(seed, seed + episodes):
+            env.reset(seed=episode_seed)
+            oracle.reset()
+            for step in range(1, max_steps + 1):
+                _, _, terminated, truncated, info = env.step(oracle.act())
+                if terminated or truncated:
+                    break
+            results.append((bool(info["is_success"]), step))
+    finally:
+        env.close()
+    return results
 
 
 def _object_radius(name: str) -> float:
@@ -181,9 +216,9 @@ def _shortest_path(start, goal, centres, radii, min_xy, max_xy) -> list[np.ndarr
     """Shortest collision-free polyline from `start` to `goal` (without `start`) among circles.
 
     A visibility graph: nodes on a ring just outside every circle (and inside the box `min_xy`,
-    `max_xy`), edges where a straight segment misses every circle, Dijkstra on top. Circles that hold `start` or `goal` shrink to leave them
-    outside (the pusher may start touching a block, and a goal may lie next to one). When no path
-    exists the straight segment is returned.
+    `max_xy`), edges where a straight segment misses every circle, Dijkstra on top. Circles that
+    hold `start` or `goal` shrink to leave them outside (the pusher may start touching a block, and
+    a goal may lie next to one). When no path exists the straight segment is returned.
     """
     radii = np.minimum(radii, np.linalg.norm(centres - start, axis=1) - 1e-4)
     radii = np.minimum(radii, np.linalg.norm(centres - goal, axis=1) - 1e-4)
@@ -265,8 +300,8 @@ def _unit(vector: np.ndarray) -> np.ndarray:
     return vector / norm if norm > 1e-9 else np.array([1.0, 0.0])
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> float:
-    return a[0] * b[1] - a[1] * b[0]
+def _normal(direction: np.ndarray) -> np.ndarray:
+    return np.array([-direction[1], direction[0]])
 
 
 def _rotate(vector: np.ndarray, angle: float) -> np.ndarray:

@@ -57,7 +57,12 @@ ABSOLUTE_LOCATIONS = {
 # Whole phrases after the block name: most read "to the <location>", a few carry their own preposition.
 ABSOLUTE_LOCATION_PHRASES = {
     "top": ("to the top", "to the top side", "to the top of the board", "towards your base"),
-    "top_left": ("to the top left", "to the top left corner", "to the upper left corner", "to the top left of the board"),
+    "top_left": (
+        "to the top left",
+        "to the top left corner",
+        "to the upper left corner",
+        "to the top left of the board",
+    ),
     "top_right": (
         "to the top right",
         "to the top right corner",
@@ -66,7 +71,12 @@ ABSOLUTE_LOCATION_PHRASES = {
     ),
     "center": ("to the center", "to the middle", "to the middle of the board", "to the center of the board"),
     "center_left": ("to the left side", "to the left side of the board", "to the center left", "to the middle left"),
-    "center_right": ("to the right side", "to the right side of the board", "to the center right", "to the middle right"),
+    "center_right": (
+        "to the right side",
+        "to the right side of the board",
+        "to the center right",
+        "to the middle right",
+    ),
     "bottom": ("to the bottom", "to the bottom side", "to the bottom of the board", "away from your base"),
     "bottom_left": (
         "to the bottom left",
@@ -295,11 +305,12 @@ def _sample_block2absolute(blocks, start, rng, threshold):
     if not candidates:
         return None
     pushed, location, location_threshold = candidates[rng.integers(len(candidates))]
-    instruction = (
-        f"{_pick(PUSH_VERBS, rng)} {describe_block(pushed, blocks, rng)} {_pick(ABSOLUTE_LOCATION_PHRASES[location], rng)}"
-    )
+    location_words = _pick(ABSOLUTE_LOCATION_PHRASES[location], rng)
+    instruction = f"{_pick(PUSH_VERBS, rng)} {describe_block(pushed, blocks, rng)} {location_words}"
     goal_xy = ABSOLUTE_LOCATIONS[location].copy()
-    return Goal("block2absolute", instruction, pushed, None, start, location_threshold, goal_xy=goal_xy, location=location)
+    return Goal(
+        "block2absolute", instruction, pushed, None, start, location_threshold, goal_xy=goal_xy, location=location
+    )
 
 
 def _sample_block2blockrelative(blocks, start, rng, threshold):
@@ -350,7 +361,9 @@ def _sample_block2relative(blocks, start, rng, threshold):
 def _sample_separate(blocks, start, rng, threshold):
     candidates = []
     for pushed in blocks:
-        neighbours = [other for other in blocks if other != pushed and _dist(start, pushed, other) < SEPARATE_NEIGHBOUR_RADIUS]
+        neighbours = [
+            other for other in blocks if other != pushed and _dist(start, pushed, other) < SEPARATE_NEIGHBOUR_RADIUS
+        ]
         if not neighbours:
             continue
         centroid = np.mean([start[other] for other in neighbours], axis=0)
