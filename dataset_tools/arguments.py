@@ -7,18 +7,14 @@ from .writer import OutputTarget
 
 
 def add_output_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--repo-id", required=True, help="Hub id of the output dataset, e.g. user/language_table."
-    )
+    parser.add_argument("--repo-id", required=True, help="Hub id of the output dataset, e.g. user/language_table.")
     parser.add_argument(
         "--root",
         type=Path,
         default=None,
         help="Output folder (default: $HF_LEROBOT_HOME/<repo-id>). Must not exist.",
     )
-    parser.add_argument(
-        "--resume", action="store_true", help="Continue an interrupted run of the same command."
-    )
+    parser.add_argument("--resume", action="store_true", help="Continue an interrupted run of the same command.")
     parser.add_argument(
         "--checkpoint-every",
         type=int,
@@ -30,9 +26,7 @@ def add_output_arguments(parser: argparse.ArgumentParser) -> None:
 def add_recording_arguments(
     parser: argparse.ArgumentParser, default_image_size: list[int] | None, default_workers: int
 ) -> None:
-    size_default = (
-        "the source's size" if default_image_size is None else " ".join(map(str, default_image_size))
-    )
+    size_default = "the source's size" if default_image_size is None else " ".join(map(str, default_image_size))
     parser.add_argument(
         "--image-size",
         type=int,

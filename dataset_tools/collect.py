@@ -68,9 +68,7 @@ def collect(
     }
     features = language_table_features(*image_size, use_videos=use_videos, with_episode_seed=True)
     max_attempts = ATTEMPTS_PER_EPISODE * episodes
-    with ResumableDatasetWriter(
-        {"train": target}, features, use_videos, settings, resume, checkpoint_every
-    ) as writer:
+    with ResumableDatasetWriter({"train": target}, features, use_videos, settings, resume, checkpoint_every) as writer:
         kept = writer.episode_counts["train"]
         attempts = writer.cursor
         progress = tqdm(total=episodes, initial=kept, unit="episode", desc=f"collect {task}")
@@ -111,9 +109,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--max-steps", type=int, default=MAX_STEPS, help=f"Step cap per episode (default: {MAX_STEPS})."
     )
-    parser.add_argument(
-        "--keep-failures", action="store_true", help="Also keep episodes the oracle did not finish."
-    )
+    parser.add_argument("--keep-failures", action="store_true", help="Also keep episodes the oracle did not finish.")
     add_output_arguments(parser)
     add_recording_arguments(parser, default_image_size=list(DEFAULT_IMAGE_SIZE), default_workers=1)
     parser.set_defaults(run=run)

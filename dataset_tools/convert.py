@@ -23,9 +23,7 @@ TRAIN, VALIDATION = "train", "validation"
 
 def validation_target(target: OutputTarget) -> OutputTarget:
     """The held-out split is a sibling dataset, as LeRobot's own `split_dataset` makes one per split."""
-    return OutputTarget(
-        f"{target.repo_id}_{VALIDATION}", target.root.with_name(f"{target.root.name}_{VALIDATION}")
-    )
+    return OutputTarget(f"{target.repo_id}_{VALIDATION}", target.root.with_name(f"{target.root.name}_{VALIDATION}"))
 
 
 def convert(
@@ -82,9 +80,7 @@ def convert(
     with ResumableDatasetWriter(outputs, features, use_videos, settings, resume, checkpoint_every) as writer:
         kept = sum(writer.episode_counts.values())
         cursor = writer.cursor
-        progress = tqdm(
-            total=split_info.num_episodes, initial=cursor, unit="episode", desc=f"convert {split}"
-        )
+        progress = tqdm(total=split_info.num_episodes, initial=cursor, unit="episode", desc=f"convert {split}")
         decoded_episodes = ordered_map(
             decode_record,
             iter_split_records(split_info, skip=cursor),
@@ -114,16 +110,10 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument(
-        "source", type=Path, help="TFDS dataset folder (<name>/<version>/ with dataset_info.json)."
-    )
+    parser.add_argument("source", type=Path, help="TFDS dataset folder (<name>/<version>/ with dataset_info.json).")
     parser.add_argument("--split", default="train", help="TFDS split to read (default: train).")
-    parser.add_argument(
-        "--min-length", type=int, default=0, help="Drop episodes with fewer frames (the paper: 50)."
-    )
-    parser.add_argument(
-        "--max-episodes", type=int, default=None, help="Stop after this many kept episodes in all."
-    )
+    parser.add_argument("--min-length", type=int, default=0, help="Drop episodes with fewer frames (the paper: 50).")
+    parser.add_argument("--max-episodes", type=int, default=None, help="Stop after this many kept episodes in all.")
     parser.add_argument(
         "--validation-episodes",
         type=int,

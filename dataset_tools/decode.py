@@ -34,9 +34,7 @@ class DecodedEpisode:
         ]
 
 
-def decode_image(
-    data: memoryview, declared_hw: tuple[int, int], output_hw: tuple[int, int], label: str
-) -> np.ndarray:
+def decode_image(data: memoryview, declared_hw: tuple[int, int], output_hw: tuple[int, int], label: str) -> np.ndarray:
     """Decode one stored JPEG, checking its size against features.json, and resize it to `output_hw`.
 
     When shrinking, the JPEG decoder is first asked for a reduced-scale decode (`draft`), which is both
@@ -83,9 +81,7 @@ def decode_record(labelled_record: tuple[str, bytes]) -> DecodedEpisode | None:
         return None
     images = np.stack(
         [
-            decode_image(
-                episode.jpegs[t], _settings["declared_hw"], _settings["output_hw"], f"{label}: step {t}"
-            )
+            decode_image(episode.jpegs[t], _settings["declared_hw"], _settings["output_hw"], f"{label}: step {t}")
             for t in range(num_frames)
         ]
     )

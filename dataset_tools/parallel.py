@@ -10,6 +10,7 @@ from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 
+
 def ordered_map[Item, Result](
     function: Callable[[Item], Result],
     items: Iterable[Item],

@@ -164,18 +164,14 @@ def check_features(leaves: dict[str, FeatureNode], path: Path) -> None:
         )
         if not shape_ok:
             wanted = [("any" if d is None else d) for d in shape]
-            raise RLDSFormatError(
-                f"{path}: feature '{key}' has shape {list(found.shape)}, expected {wanted}."
-            )
+            raise RLDSFormatError(f"{path}: feature '{key}' has shape {list(found.shape)}, expected {wanted}.")
     if leaves[RGB].encoding not in ("jpeg", "png"):
         raise RLDSFormatError(
             f"{path}: feature '{RGB}' is encoded as {leaves[RGB].encoding!r}, expected 'jpeg' or 'png'."
         )
 
 
-def _shard_file_names(
-    template: str, dataset: str, split: str, file_format: str, num_shards: int
-) -> list[str]:
+def _shard_file_names(template: str, dataset: str, split: str, file_format: str, num_shards: int) -> list[str]:
     return [
         template.format(
             DATASET=dataset,
@@ -230,9 +226,7 @@ def open_source(folder: Path) -> RLDSSource:
         raise RLDSFormatError(
             f"{folder / DATASET_INFO_FILE}: file format {file_format!r} is not supported, only 'tfrecord'."
         )
-    splits = {
-        s.name: s for s in (_split_info(folder, dataset, file_format, s) for s in info.get("splits", []))
-    }
+    splits = {s.name: s for s in (_split_info(folder, dataset, file_format, s) for s in info.get("splits", []))}
     if not splits:
         raise RLDSFormatError(f"{folder / DATASET_INFO_FILE}: declares no splits.")
     height, width, _ = leaves[RGB].shape
@@ -252,9 +246,7 @@ def iter_split_records(split: SplitInfo, skip: int = 0) -> Iterator[tuple[str, b
         count = skip
         for record in iter_records(path, skip=skip):
             if count >= declared:
-                raise TFRecordError(
-                    f"{path}: holds more records than the {declared} declared in {DATASET_INFO_FILE}."
-                )
+                raise TFRecordError(f"{path}: holds more records than the {declared} declared in {DATASET_INFO_FILE}.")
             yield f"{path}: record {count}", record
             count += 1
         if count != declared:

@@ -45,9 +45,7 @@ def run_oracle_episode(env, oracle, seed: int) -> OracleEpisode:
     while not (terminated or truncated):
         action = np.asarray(oracle.act(), dtype=np.float32)
         images.append(np.array(observation["rgb"], dtype=np.uint8))
-        states.append(
-            np.concatenate([observation["effector_translation"], observation["effector_target_translation"]])
-        )
+        states.append(np.concatenate([observation["effector_translation"], observation["effector_target_translation"]]))
         actions.append(action)
         observation, _, terminated, truncated, info = env.step(action)
     return OracleEpisode(

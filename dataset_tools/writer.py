@@ -149,8 +149,7 @@ class ResumableDatasetWriter:
                 if progress["settings"].get(key) != self.settings.get(key)
             )
             details = ", ".join(
-                f"{key}: was {progress['settings'].get(key)!r}, now {self.settings.get(key)!r}"
-                for key in changed
+                f"{key}: was {progress['settings'].get(key)!r}, now {self.settings.get(key)!r}" for key in changed
             )
             raise ValueError(f"{self.work}: cannot --resume with different settings ({details}).")
         self.cursor = progress["cursor"]
@@ -229,9 +228,7 @@ class ResumableDatasetWriter:
         }
         temporary = self.work / f"{PROGRESS_FILE}.tmp"
         temporary.write_text(json.dumps(progress, indent=1))
-        os.replace(
-            temporary, self.work / PROGRESS_FILE
-        )  # atomic: a crash leaves the old or the new checkpoint
+        os.replace(temporary, self.work / PROGRESS_FILE)  # atomic: a crash leaves the old or the new checkpoint
         shutil.rmtree(self._checkpoint_folder(self._checkpoint_index), ignore_errors=True)
         self._checkpoint_index = index
         self._episodes_since_checkpoint = 0
@@ -271,15 +268,11 @@ class ResumableDatasetWriter:
         empty = [name for name, count in self.episode_counts.items() if count == 0]
         if empty:
             shutil.rmtree(self.work, ignore_errors=True)
-            raise ValueError(
-                f"no episode was written to the {' and '.join(empty)} output: check the filters."
-            )
+            raise ValueError(f"no episode was written to the {' and '.join(empty)} output: check the filters.")
         for name, target in self.outputs.items():
             _remove_empty_folders(self._dataset_root(name) / "images")  # LeRobot's staging area for frames
             if target.root.exists():  # appeared while we were writing: keep both, touch neither
-                raise FileExistsError(
-                    f"{target.root}: appeared during the run; the result is kept in {self.work}."
-                )
+                raise FileExistsError(f"{target.root}: appeared during the run; the result is kept in {self.work}.")
             target.root.parent.mkdir(parents=True, exist_ok=True)
             shutil.move(str(self._dataset_root(name)), str(target.root))
         shutil.rmtree(self.work)

@@ -89,7 +89,14 @@ def test_failures_are_dropped_unless_kept(tmp_path):
     # One step is never enough for the oracle, so every attempt fails.
     root = tmp_path / "failed"
     with pytest.raises(ValueError, match="no episode was written"):
-        collect(OutputTarget("test/oracle", root), episodes=1, image_size=SIZE, max_steps=1, workers=0, use_videos=False)
+        collect(
+            OutputTarget("test/oracle", root),
+            episodes=1,
+            image_size=SIZE,
+            max_steps=1,
+            workers=0,
+            use_videos=False,
+        )
     assert not root.exists() and not work_folder(root).exists()
 
     kept_root = tmp_path / "kept"
@@ -144,7 +151,15 @@ def test_bad_flags_are_refused_with_the_valid_values(tmp_path, capsys):
         main(["collect", "--help"])
     assert exit_info.value.code == 0
     help_text = capsys.readouterr().out
-    for flag in ("--task", "--blocks", "--episodes", "--seed", "--image-size", "--workers", "--keep-failures"):
+    for flag in (
+        "--task",
+        "--blocks",
+        "--episodes",
+        "--seed",
+        "--image-size",
+        "--workers",
+        "--keep-failures",
+    ):
         assert flag in help_text
     assert main(["collect", "--repo-id", "t/x", "--root", str(tmp_path / "b"), "--task", "nope"]) == 1
     assert "valid: block2block" in capsys.readouterr().err

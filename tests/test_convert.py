@@ -136,7 +136,12 @@ def test_delta_timestamps_windows_work_and_pad_at_episode_edges(tmp_path, source
 def test_image_size_resizes_like_pil_and_other_split_is_selectable(tmp_path, source, episodes):
     root = tmp_path / "out"
     counts = convert(
-        source, OutputTarget("test/language_table", root), split="test", image_size=(12, 16), use_videos=False, workers=1
+        source,
+        OutputTarget("test/language_table", root),
+        split="test",
+        image_size=(12, 16),
+        use_videos=False,
+        workers=1,
     )
     assert counts == {"train": 2}
     dataset = load(root)
@@ -259,7 +264,10 @@ def test_shard_cut_at_a_record_boundary_is_caught_by_the_declared_length(tmp_pat
 @pytest.mark.parametrize(
     "edit, message",
     [
-        (lambda f: f["observation"]["featuresDict"]["features"].pop("rgb"), r"'steps/observation/rgb' is missing"),
+        (
+            lambda f: f["observation"]["featuresDict"]["features"].pop("rgb"),
+            r"'steps/observation/rgb' is missing",
+        ),
         (
             lambda f: f["observation"]["featuresDict"]["features"].update(
                 effector_position=f["observation"]["featuresDict"]["features"].pop("effector_translation")
@@ -271,7 +279,10 @@ def test_shard_cut_at_a_record_boundary_is_caught_by_the_declared_length(tmp_pat
             lambda f: f["action"]["tensor"]["shape"].update(dimensions=["3"]),
             r"'steps/action' has shape \[3\], expected \[2\]",
         ),
-        (lambda f: f["action"]["tensor"].update(dtype="float64"), r"'steps/action' is a tensor of dtype float64"),
+        (
+            lambda f: f["action"]["tensor"].update(dtype="float64"),
+            r"'steps/action' is a tensor of dtype float64",
+        ),
     ],
     ids=["missing", "renamed", "wrong-shape", "wrong-dtype"],
 )
@@ -329,12 +340,56 @@ def test_cli_converts_and_reports_bad_input(tmp_path, source, capsys):
         main(["convert", "--help"])
     assert exit_info.value.code == 0
     help_text = capsys.readouterr().out
-    for flag in ("--image-size", "--min-length", "--max-episodes", "--split", "--resume", "--storage", "--repo-id"):
+    for flag in (
+        "--image-size",
+        "--min-length",
+        "--max-episodes",
+        "--split",
+        "--resume",
+        "--storage",
+        "--repo-id",
+    ):
         assert flag in help_text
 
     root = tmp_path / "out"
-    args = ["convert", str(source), "--repo-id", "test/language_table", "--root", str(root), "--storage", "image"]
+    args = [
+        "convert",
+        str(source),
+        "--repo-id",
+        "test/language_table",
+        "--root",
+        str(root),
+        "--storage",
+        "image",
+    ]
     assert main([*args, "--workers", "0", "--max-episodes", "2"]) == 0
     assert load(root).meta.total_episodes == 2
     assert main(args) == 1
     assert "output already exists" in capsys.readouterr().err
+
+
+def test_lerobot_push_to_hub_uploads_the_dataset_folder_and_nothing_else(tmp_path, source, monkeypatch):
+    """No hub is reachable here: a fake HfApi records what LeRobot's own push_to_hub would send."""
+    import huggingface_hub
+    import lerobot.datasets.lerobot_dataset as lerobot_dataset
+
+    calls = []
+
+    class RecordingHfApi:
+        def __getattr__(self, name):
+            return lambda *args, **kwargs: calls.append((name, kwargs))
+
+    monkeypatch.setattr(lerobot_dataset, "HfApi", RecordingHfApi)
+    monkeypatch.setattr(
+        huggingface_hub.DatasetCard, "push_to_hub", lambda self, **kwargs: calls.append(("card", kwargs))
+    )
+    root = tmp_path / "out"
+    convert(source, OutputTarget("user/language_table", root), use_videos=True, max_episodes=2, workers=0)
+    load(root, "user/language_table").push_to_hub()
+
+    uploads = [kwargs for name, kwargs in calls if name == "upload_folder"]
+    assert len(uploads) == 1 and uploads[0]["folder_path"] == root and uploads[0]["repo_id"] == "user/language_table"
+    assert any(name == "card" for name, _ in calls)
+    uploaded = sorted(p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file())
+    assert all(p.startswith(("data/", "meta/", "videos/")) for p in uploaded), uploaded  # no bookkeeping files
+    assert "meta/info.json" in uploaded and any(p.startswith("videos/observation.images.rgb/") for p in uploaded)

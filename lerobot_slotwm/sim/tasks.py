@@ -114,8 +114,9 @@ BLOCK_RELATIVE_AXIS_OFFSET = 0.08
 BLOCK_RELATIVE_DIAGONAL_OFFSET = 0.04
 BLOCK_RELATIVE_SEGMENT = (0.5, 1.1)
 BLOCK_RELATIVE_MAX_REFERENCE_MOTION = 0.05
-# Keep the goal point this far inside the workspace so the pusher can get behind the block.
-BLOCK_RELATIVE_TARGET_MARGIN = 0.03
+# Keep the far end of the goal segment (where the oracle aims) this far inside the workspace, so the
+# pusher can get behind the block there (it cannot come closer than about 0.173 to the robot base).
+BLOCK_RELATIVE_TARGET_MARGIN = 0.04
 BLOCK_RELATIVE_PHRASES = {
     "up": ("above the", "to the top of the", "on the top side of the"),
     "down": ("below the", "to the bottom of the", "on the bottom side of the"),
@@ -321,8 +322,8 @@ def _sample_block2blockrelative(blocks, start, rng, threshold):
                 continue
             for direction in DIRECTIONS:
                 offset = _block_relative_offset(direction)
-                middle = start[reference] + 0.5 * sum(BLOCK_RELATIVE_SEGMENT) * offset
-                if not _inside_workspace(middle, BLOCK_RELATIVE_TARGET_MARGIN):
+                far_end = start[reference] + BLOCK_RELATIVE_SEGMENT[1] * offset
+                if not _inside_workspace(far_end, BLOCK_RELATIVE_TARGET_MARGIN):
                     continue
                 near, far = BLOCK_RELATIVE_SEGMENT
                 segment = (start[reference] + near * offset, start[reference] + far * offset)
