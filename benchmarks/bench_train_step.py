@@ -191,29 +191,43 @@ def main():
                     samples[index].append(times)
                 print(f"  round {round_index}: {label} batch {measured}: {times['iteration'] / 1000:.2f} s", flush=True)
 
-    print("\n| model | config batch | measured batch | wall median s/iter | wall max s/iter | CPU median s/iter | "
-          "s/iter at config batch (wall) | vs DP (wall; CPU) | vs ACT (wall; CPU) |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|")
-    scaled = {}
+    print_table(candidates, samples)
+
+
+def print_table(candidates, samples) -> None:
+    """One row per model and batch; the ratios say how many times longer DP's / ACT's iteration is than this one."""
+    medians = {}  # (label, config batch) -> (wall, CPU) seconds per iteration at the config batch
     for index, (label, batch_size, measured, _) in enumerate(candidates):
-        wall = [sample["iteration"] / 1000 for sample in samples[index]]
-        cpu = [sample["iteration cpu"] / 1000 for sample in samples[index]]
-        factor = batch_size / measured
-        scaled[(label, batch_size)] = (statistics.median(wall) * factor, statistics.median(cpu) * factor)
-    for index, (label, batch_size, measured, _) in enumerate(candidates):
-        wall = [sample["iteration"] / 1000 for sample in samples[index]]
-        cpu = [sample["iteration cpu"] / 1000 for sample in samples[index]]
-        ours_wall, ours_cpu = scaled[(label, batch_size)]
-        estimate = f"{ours_wall:.2f}" + (
-            f" (x{batch_size / measured:g}, linear estimate)" if measured != batch_size else ""
+        scale = batch_size / measured
+        medians[(label, batch_size)] = tuple(
+            statistics.median(sample[key] for sample in samples[index]) / 1000 * scale
+            for key in ("iteration", "iteration cpu")
         )
+    print(
+        "\n| model | config batch | measured batch | wall median s/iter | wall max s/iter | CPU median s/iter "
+        "| s/iter at config batch (wall; CPU) | DP s / this (wall; CPU) | ACT s / this (wall; CPU) |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
+    for index, (label, batch_size, measured, _) in enumerate(candidates):
+        wall = [sample["iteration"] / 1000 for sample in samples[index]]
+        cpu = [sample["iteration cpu"] / 1000 for sample in samples[index]]
+        ours = medians[(label, batch_size)]
+        at_config = f"{ours[0]:.2f}; {ours[1]:.2f}"
+        if measured != batch_size:
+            at_config += f" (x{batch_size / measured:g}, linear estimate)"
         ratios = []
-        for baseline in BASELINES:
-            reference = scaled.get((baseline, batch_size))
-            ratios.append("" if reference is None or label == baseline else
-                          f"{reference[0] / ours_wall:.2f}x; {reference[1] / ours_cpu:.2f}x")  # fmt: skip
-        print(f"| {label} | {batch_size} | {measured} | {statistics.median(wall):.2f} | {max(wall):.2f} | "
-              f"{statistics.median(cpu):.2f} | {estimate} | {ratios[0]} | {ratios[1]} |")  # fmt: skip
+        for baseline in ("diffusion", "act"):
+            reference = medians.get((baseline, batch_size))
+            is_baseline = label in BASELINES
+            ratios.append(
+                ""
+                if reference is None or is_baseline
+                else f"{reference[0] / ours[0]:.2f}x; {reference[1] / ours[1]:.2f}x"
+            )
+        print(
+            f"| {label} | {batch_size} | {measured} | {statistics.median(wall):.2f} | {max(wall):.2f} "
+            f"| {statistics.median(cpu):.2f} | {at_config} | {ratios[0]} | {ratios[1]} |"
+        )
 
 
 if __name__ == "__main__":

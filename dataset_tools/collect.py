@@ -80,7 +80,7 @@ def collect(
             initargs=(task, blocks, tuple(image_size), max_steps),
         )
         with closing(rollouts), progress:
-            for episode in rollouts if kept < episodes else ():
+            for episode in () if kept >= episodes else rollouts:  # a resumed run can start with all done
                 attempts += 1
                 if episode.success or keep_failures:
                     writer.add_episode("train", episode.frames())

@@ -88,8 +88,9 @@ def convert(
             initializer=init_decoder,
             initargs=(source_info.instruction_length, declared_hw, output_hw, min_length),
         )
+        already_done = max_episodes is not None and kept >= max_episodes  # a resumed run can start there
         with closing(decoded_episodes), progress:
-            for episode in decoded_episodes if max_episodes is None or kept < max_episodes else ():
+            for episode in () if already_done else decoded_episodes:
                 cursor += 1
                 if episode is not None:
                     writer.add_episode(VALIDATION if kept < validation_episodes else TRAIN, episode.frames())

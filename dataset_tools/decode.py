@@ -44,7 +44,8 @@ def decode_image(data: memoryview, declared_hw: tuple[int, int], output_hw: tupl
         image = Image.open(io.BytesIO(data))
         if (image.height, image.width) != declared_hw:
             raise RLDSFormatError(
-                f"{label}: '{RGB}' is {image.height}x{image.width}, features.json declares {declared_hw[0]}x{declared_hw[1]}."
+                f"{label}: '{RGB}' is {image.height}x{image.width}, "
+                f"features.json declares {declared_hw[0]}x{declared_hw[1]}."
             )
         height, width = output_hw
         if output_hw != declared_hw:

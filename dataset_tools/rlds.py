@@ -282,7 +282,8 @@ def decode_instructions(codes: np.ndarray, label: str) -> list[str]:
                 decoded[raw] = raw.decode("utf-8")
             except UnicodeDecodeError as e:
                 raise RLDSFormatError(
-                    f"{label}: feature '{INSTRUCTION}' of step {step} is not valid UTF-8 ({e.reason} at byte {e.start})."
+                    f"{label}: feature '{INSTRUCTION}' of step {step} is not valid UTF-8 "
+                    f"({e.reason} at byte {e.start})."
                 ) from e
         instructions.append(decoded[raw])
     return instructions

@@ -88,7 +88,7 @@ class ResumableDatasetWriter:
         self.work = work_folder(next(iter(self.outputs.values())).root)
         self.cursor = 0  # how many source items (records, attempts) were consumed so far
         self.episode_counts = dict.fromkeys(self.outputs, 0)
-        self._datasets: dict[str, "LeRobotDataset"] = {}
+        self._datasets: dict[str, LeRobotDataset] = {}
         self._checkpoint_index = 0
         self._episodes_since_checkpoint = 0
 

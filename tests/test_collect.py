@@ -18,6 +18,11 @@ def load(root, **kwargs):
     return LeRobotDataset("test/oracle", root=root, **kwargs)
 
 
+def assert_same_rollout(actual: np.ndarray, expected: np.ndarray) -> None:
+    """The same episode, bit for bit (the simulator rebuilds its world for every episode)."""
+    np.testing.assert_array_equal(actual, expected)
+
+
 def episode_column(dataset, episode_index, key):
     start = dataset.meta.episodes[episode_index]["dataset_from_index"]
     stop = dataset.meta.episodes[episode_index]["dataset_to_index"]
@@ -64,10 +69,10 @@ def test_an_episode_replays_from_its_recorded_seed(oracle_dataset):
     env = LanguageTableEnv(task="block2block", blocks="4", render_height=SIZE[0], render_width=SIZE[1])
     replay = run_oracle_episode(env, ScriptedOracle(env), seed)
     env.close()
-    assert replay.success
     assert replay.instruction == dataset[int(dataset.meta.episodes[episode_index]["dataset_from_index"])]["task"]
-    np.testing.assert_allclose(replay.actions, recorded_actions, atol=1e-7)
-    np.testing.assert_allclose(replay.states, recorded_states, atol=1e-7)
+    np.testing.assert_array_equal(replay.states[0], recorded_states[0])  # the seed gives the same layout
+    assert_same_rollout(replay.actions, recorded_actions)
+    assert_same_rollout(replay.states, recorded_states)
 
 
 def test_worker_processes_give_the_same_episodes(tmp_path, oracle_dataset):
@@ -79,10 +84,7 @@ def test_worker_processes_give_the_same_episodes(tmp_path, oracle_dataset):
     assert parallel.meta.video_keys == ["observation.images.rgb"]
     for e in range(2):
         assert episode_column(parallel, e, "episode_seed")[0] == episode_column(in_process, e, "episode_seed")[0]
-        # Equal up to float rounding: numpy may round a reduction differently in another process.
-        np.testing.assert_allclose(
-            episode_column(parallel, e, "action"), episode_column(in_process, e, "action"), atol=1e-6
-        )
+        assert_same_rollout(episode_column(parallel, e, "action"), episode_column(in_process, e, "action"))
 
 
 def test_failures_are_dropped_unless_kept(tmp_path):

@@ -8,7 +8,9 @@ from PIL import Image
 from rlds_fixture import (
     crc32c,
     encode_episode,
+    example,
     frame_record,
+    int64_feature,
     make_episode,
     shard_paths,
     step_features,
@@ -71,8 +73,6 @@ def test_parse_example_decodes_every_list_type_including_multibyte_varints():
     codes = features["steps/observation/instruction"].values.reshape(3, 512)
     assert bytes(codes[0][codes[0] > 0].astype(np.uint8)) == "pousser le bloc é".encode()
     assert list(features["steps/is_last"].values) == [0, 0, 1]
-    from rlds_fixture import example, int64_feature
-
     big = parse_example(example({"x": int64_feature([300, -1, 2**40, 0])}))["x"].values
     assert list(big) == [300, -1, 2**40, 0]
 

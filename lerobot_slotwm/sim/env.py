@@ -273,8 +273,13 @@ class LanguageTableEnv(gym.Env):
         return poses
 
     def _place(self, effector_xy: np.ndarray, poses: dict[str, tuple[float, float, float]]) -> None:
-        """Fresh world, effector settled at `effector_xy`, then the objects placed and settled."""
-        self._scene.restore_initial_state()
+        """Fresh world, effector settled at `effector_xy`, then the objects placed and settled.
+
+        The world is rebuilt (about 0.1 s), not restored with `restore_initial_state()`: Bullet keeps contact caches
+        across restoreState, and a reused world then replayed 2 of 8 seeded oracle episodes differently from a new one.
+        """
+        self._scene.close()
+        self._scene = LanguageTableScene(BLOCK_SETS[self.block_set], with_pole=tasks.needs_pole(self.task))
         self._target_xy = np.asarray(effector_xy, dtype=np.float64).copy()
         self._scene.teleport_effector(self._target_xy)
         self._scene.step_physics(EFFECTOR_SETTLE_SUBSTEPS)

@@ -10,7 +10,7 @@ simpler planner that is honest about its success rate (see benchmarks/oracle_suc
 3. Approach to 0.03 behind the block, then push along the push line while sliding back onto it
    when the block drifts; leave the push and realign when the pusher is no longer behind the
    block, and retry from further back when the block is stuck.
-4. Slow down near the goal so the block does not overshoot.
+4. Slow down near the goal and the corners of the block's path so the block does not overshoot.
 
 It reads the env only through `goal`, `object_positions()`, `effector_xy()` and
 `effector_target_xy()`. `measure_oracle` runs it over seeded episodes and reports its success.
@@ -198,11 +198,12 @@ def measure_oracle(
         for episode_seed in range(seed, seed + episodes):
             env.reset(seed=episode_seed)
             oracle.reset()
-            for step in range(1, max_steps + 1):
+            steps, done = 0, False
+            while not done:  # the env truncates at max_steps
                 _, _, terminated, truncated, info = env.step(oracle.act())
-                if terminated or truncated:
-                    break
-            results.append((bool(info["is_success"]), step))
+                steps += 1
+                done = terminated or truncated
+            results.append((bool(info["is_success"]), steps))
     finally:
         env.close()
     return results

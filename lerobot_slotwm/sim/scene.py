@@ -1,9 +1,9 @@
 """The PyBullet world of one Language-Table env: board, floor, xArm6 with its pusher, blocks, camera.
 
 Every scene owns a private PyBullet client in DIRECT mode, so several envs can live in one
-process without sharing state. The bodies are loaded once; `restore_initial_state()` brings the
-world back to the state it had right after loading (contacts included), which is both faster
-than `resetSimulation` and what makes an episode independent of the episodes before it.
+process without sharing state. `restore_initial_state()` brings the world back to the state it had
+right after loading, cheaply; it is not bit-exact (Bullet keeps some contact caches), so the env
+builds a new scene for every episode.
 
 Frames: metres, +x away from the robot base, +y to the camera's right, z up; the board's top is
 at z = 0 and the collision floor 1 mm below it, as in the original.
@@ -161,6 +161,8 @@ class LanguageTableScene:
         self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
         self.client.setGravity(0, 0, GRAVITY)
         self.client.setTimeStep(PHYSICS_TIME_STEP)
+        # Bullet orders colliding pairs by memory address unless told otherwise: sorted, runs repeat exactly.
+        self.client.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
 
         # TinyRenderer draws bodies in the order they were made and shades a pixel only when it
         # passes the depth test, so making the front-most bodies first saves shading the floor and
