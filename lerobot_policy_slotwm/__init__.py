@@ -1,1 +1,1 @@
-import lerobot_slotwm  # noqa: F401  (LeRobot imports every `lerobot_policy_*` distribution at start-up; this registers our types)
+import lerobot_slotwm.configuration_slotwm, lerobot_slotwm.env_config  # noqa: E401, F401  (registers slotwm and language_table with LeRobot)

@@ -1,11 +1,7 @@
 """lerobot-slotwm: an object-centric, language-guided world model as a LeRobot policy plugin.
 
-Importing this package registers the `slotwm` policy type and the `language_table` env type with LeRobot's config
-registries. LeRobot's plugin discovery imports it (through the `lerobot_policy_slotwm` distribution) whenever a
-lerobot command starts.
+`configuration_slotwm` registers the `slotwm` policy type and `env_config` the `language_table` env type; LeRobot's
+plugin discovery imports both through the `lerobot_policy_slotwm` distribution whenever a lerobot command starts.
+This package itself imports nothing, so that simulator worker processes (`lerobot_slotwm.sim`) start without
+loading LeRobot and torch.
 """
-
-from lerobot_slotwm.configuration_slotwm import SlotWMConfig
-from lerobot_slotwm.env_config import LanguageTableEnvConfig
-
-__all__ = ["LanguageTableEnvConfig", "SlotWMConfig"]
