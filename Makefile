@@ -7,6 +7,9 @@ VENV := .venv
 PY := $(VENV)/bin/python
 PIP_FLAGS := --timeout 20 --retries 10
 STAMP := $(VENV)/.installed
+# Idle OpenMP threads sleep instead of spinning: on 2 cores shared with simulator processes, spinning threads made
+# torch 10-40x slower (benchmarks/RESULTS_speed.md).
+export OMP_WAIT_POLICY := PASSIVE
 
 .PHONY: install test demo clean
 

@@ -20,8 +20,7 @@ from lerobot_slotwm.sim.blocks import BLOCK_SETS
 from lerobot_slotwm.sim.oracle import measure_oracle
 from lerobot_slotwm.sim.tasks import FAMILIES
 
-# Seeds run in chunks of consecutive seeds, each chunk in a fresh env (see `measure_oracle`), so the
-# numbers do not depend on how chunks land on workers.
+# Work is handed to the workers in chunks of consecutive seeds (one env per chunk).
 CHUNK_SIZE = 10
 
 

@@ -16,6 +16,7 @@ budget, and scores it every --eval-every steps on held-out episodes, run recurre
 """
 
 import argparse
+import dataclasses
 import json
 import math
 import time
@@ -26,7 +27,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import nn
 
-from lerobot_slotwm.nn.savi import SAVi, SAViConfig, SAViState
+from lerobot_slotwm.nn.savi import SAVi, SAViConfig, SAViState, SpatialBroadcastDecoder
 from lerobot_slotwm.quality.metrics import fg_ari, mean_best_overlap, psnr
 
 NUM_BLOCKS = 4
@@ -66,6 +67,20 @@ class ConditionedSAVi(SAVi):
         block_slots = self.position_mlp(self.centroids)
         state.slots = torch.cat([block_slots, state.slots[:, NUM_BLOCKS:]], dim=1)
         return state
+
+
+class LowResolutionDecoder(nn.Module):
+    """Cheaper decoder: the broadcast decoder built for decode_size (< image size), then its RGB and alpha logits
+    upsampled bilinearly to full size. Most of the broadcast decoder's cost is its full-resolution layers."""
+
+    def __init__(self, config: SAViConfig, decode_size: int):
+        super().__init__()
+        self.inner = SpatialBroadcastDecoder(dataclasses.replace(config, image_size=decode_size))
+        self.image_size = config.image_size
+
+    def forward(self, slots: torch.Tensor) -> torch.Tensor:
+        small = self.inner(slots)
+        return F.interpolate(small, size=(self.image_size, self.image_size), mode="bilinear", align_corners=False)
 
 
 def weighted_mse(reconstruction: torch.Tensor, target: torch.Tensor, saturation_weight: float) -> torch.Tensor:
@@ -151,6 +166,7 @@ def main():
     parser.add_argument("--dec-channels", type=int, default=32)
     parser.add_argument("--dec-kernel", type=int, default=5)
     parser.add_argument("--broadcast", type=int, default=8)
+    parser.add_argument("--decode-size", type=int, default=0, help="0: full size; else LowResolutionDecoder")
     parser.add_argument("--saturation-weight", type=float, default=0.0)
     parser.add_argument("--condition", action="store_true")
     parser.add_argument("--seed", type=int, default=0)
@@ -183,6 +199,8 @@ def main():
         clip_len=args.clip_len,
     )
     model = ConditionedSAVi(config) if args.condition else SAVi(config)
+    if args.decode_size:
+        model.decoder = LowResolutionDecoder(config, args.decode_size)
     optimizer = torch.optim.Adam(model.parameters(), lr=args.lr)
     out_dir = Path(args.out) / args.name
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -179,8 +179,8 @@ def measure_oracle(
 ) -> list[tuple[bool, int]]:
     """(success, steps taken) of the oracle in `episodes` episodes with seeds `seed`, `seed + 1`, ...
 
-    All episodes run in order in one fresh env (in this process), so a given call always gives the
-    same answer: a PyBullet world carries a little solver state from one episode to the next.
+    The episodes run in this process, in one env; a seeded episode replays exactly, so a given call
+    always gives the same answer.
     """
     for name, value in (("episodes", episodes), ("max_steps", max_steps)):
         if value < 1:
