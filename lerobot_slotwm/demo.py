@@ -48,11 +48,11 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("outputs/demo"))
     parser.add_argument("--oracle-episodes", type=int, default=10, help="Oracle episodes per task family.")
-    parser.add_argument("--demos", type=int, default=60, help="Oracle block2block demos to train on.")
-    parser.add_argument("--savi-steps", type=int, default=150)
-    parser.add_argument("--world-model-steps", type=int, default=300)
-    parser.add_argument("--action-decoder-steps", type=int, default=300)
-    parser.add_argument("--eval-episodes", type=int, default=20)
+    parser.add_argument("--demos", type=int, default=40, help="Oracle block2block demos to train on.")
+    parser.add_argument("--savi-steps", type=int, default=60)
+    parser.add_argument("--world-model-steps", type=int, default=200)
+    parser.add_argument("--action-decoder-steps", type=int, default=200)
+    parser.add_argument("--eval-episodes", type=int, default=10)
     args = parser.parse_args(argv)
     out = args.out
 

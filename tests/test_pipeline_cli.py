@@ -99,3 +99,22 @@ def test_world_model_stage_on_an_image_dataset_fails_with_a_clear_message(oracle
     )  # fmt: skip
     assert result.returncode != 0
     assert "extract-slots" in result.stderr
+
+
+def test_extract_slots_refuses_frames_of_another_size_than_the_savi_and_writes_nothing(oracle_demos, tmp_path):
+    from lerobot.configs import FeatureType, PolicyFeature
+
+    from dataset_tools.extract_slots import extract_slots
+    from dataset_tools.writer import OutputTarget
+    from lerobot_slotwm.configuration_slotwm import SlotWMConfig
+    from lerobot_slotwm.modeling_slotwm import SlotWMPolicy
+    from lerobot_slotwm.nn.savi import SAViConfig
+
+    image = PolicyFeature(type=FeatureType.VISUAL, shape=(3, 16, 16))
+    config = SlotWMConfig(device="cpu", savi=SAViConfig(image_size=16, num_slots=2, slot_dim=16, predictor_num_heads=2),
+                          input_features={"observation.images.rgb": image}, push_to_hub=False)  # fmt: skip
+    SlotWMPolicy(config).save_pretrained(tmp_path / "savi16")
+    target = OutputTarget("local/slots", tmp_path / "slots")
+    with pytest.raises(ValueError, match=r"is 32x32, but the SAVi .* was trained on 16x16 frames.*--image-size 16 16"):
+        extract_slots(str(tmp_path / "savi16"), "local/demos", str(oracle_demos), target)
+    assert not target.root.exists()
