@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F  # noqa: N812
+import torch.nn.functional as F
 from torch import nn
 
 from lerobot_slotwm.nn.savi import SAVi, SAViConfig, SAViState, SpatialBroadcastDecoder
@@ -41,7 +41,9 @@ def to_model_range(frames_uint8: np.ndarray) -> torch.Tensor:
 
 def block_centroids(labels: np.ndarray, object_names) -> torch.Tensor:
     """(..., H, W) labels -> (..., 4, 2) centroid (y, x) in [0, 1] of each block (label i + 1 = object_names[i])."""
-    block_labels = [i + 1 for i, name in enumerate(object_names) if name != "arm"][:NUM_BLOCKS]
+    block_labels = [i + 1 for i, name in enumerate(object_names) if name != "arm"][
+        :NUM_BLOCKS
+    ]
     height, width = labels.shape[-2:]
     ys = np.linspace(0, 1, height)[:, None]
     xs = np.linspace(0, 1, width)[None, :]
@@ -59,7 +61,9 @@ class ConditionedSAVi(SAVi):
 
     def __init__(self, config: SAViConfig):
         super().__init__(config)
-        self.position_mlp = nn.Sequential(nn.Linear(2, 256), nn.ReLU(), nn.Linear(256, config.slot_dim))
+        self.position_mlp = nn.Sequential(
+            nn.Linear(2, 256), nn.ReLU(), nn.Linear(256, config.slot_dim)
+        )
         self.centroids: torch.Tensor | None = None  # set per batch: (B, 4, 2)
 
     def initial_state(self, batch_size: int) -> SAViState:
@@ -75,15 +79,24 @@ class LowResolutionDecoder(nn.Module):
 
     def __init__(self, config: SAViConfig, decode_size: int):
         super().__init__()
-        self.inner = SpatialBroadcastDecoder(dataclasses.replace(config, image_size=decode_size))
+        self.inner = SpatialBroadcastDecoder(
+            dataclasses.replace(config, image_size=decode_size)
+        )
         self.image_size = config.image_size
 
     def forward(self, slots: torch.Tensor) -> torch.Tensor:
         small = self.inner(slots)
-        return F.interpolate(small, size=(self.image_size, self.image_size), mode="bilinear", align_corners=False)
+        return F.interpolate(
+            small,
+            size=(self.image_size, self.image_size),
+            mode="bilinear",
+            align_corners=False,
+        )
 
 
-def weighted_mse(reconstruction: torch.Tensor, target: torch.Tensor, saturation_weight: float) -> torch.Tensor:
+def weighted_mse(
+    reconstruction: torch.Tensor, target: torch.Tensor, saturation_weight: float
+) -> torch.Tensor:
     if saturation_weight == 0:
         return F.mse_loss(reconstruction, target)
     rgb01 = (target + 1) / 2
@@ -113,7 +126,9 @@ def evaluate(model: SAVi, frames: np.ndarray, labels: np.ndarray, object_names) 
         true = labels[episode].astype(np.int64)
         fg = true > 0
         scores["fg_ari"].append(fg_ari(true, slot_labels, fg))
-        scores["fg_ari_per_frame"].append(np.nanmean([fg_ari(a, b, c) for a, b, c in zip(true, slot_labels, fg)]))
+        scores["fg_ari_per_frame"].append(
+            np.nanmean([fg_ari(a, b, c) for a, b, c in zip(true, slot_labels, fg)])
+        )
         scores["mbo"].append(mean_best_overlap(true, slot_labels, fg))
         scores["psnr"].append(float(psnr(torch.stack(recons), (video + 1) / 2).mean()))
     model.train()
@@ -121,7 +136,9 @@ def evaluate(model: SAVi, frames: np.ndarray, labels: np.ndarray, object_names) 
 
 
 @torch.no_grad()
-def save_picture(model: SAVi, frames: np.ndarray, labels, object_names, path: Path) -> None:
+def save_picture(
+    model: SAVi, frames: np.ndarray, labels, object_names, path: Path
+) -> None:
     """Rows: frames 0, T/2, T-1 of the first held-out episode; columns: frame, recon, each slot's masked frame."""
     from PIL import Image
 
@@ -135,12 +152,19 @@ def save_picture(model: SAVi, frames: np.ndarray, labels, object_names, path: Pa
         slots, _, state = model.step(video[t : t + 1], state)
         if t in (0, len(video) // 2, len(video) - 1):
             recon, masks = model.decode(slots)
-            tiles = [frames[0, t], (((recon[0] + 1) / 2).clamp(0, 1).permute(1, 2, 0).numpy() * 255).astype(np.uint8)]
+            tiles = [
+                frames[0, t],
+                (
+                    ((recon[0] + 1) / 2).clamp(0, 1).permute(1, 2, 0).numpy() * 255
+                ).astype(np.uint8),
+            ]
             for mask in masks[0, :, 0]:
                 tiles.append((frames[0, t] * mask[..., None].numpy()).astype(np.uint8))
             rows.append(np.concatenate(tiles, axis=1))
     picture = np.concatenate(rows, axis=0)
-    Image.fromarray(picture).resize((picture.shape[1] * 3, picture.shape[0] * 3), Image.NEAREST).save(path)
+    Image.fromarray(picture).resize(
+        (picture.shape[1] * 3, picture.shape[0] * 3), Image.NEAREST
+    ).save(path)
     model.train()
 
 
@@ -166,9 +190,19 @@ def main():
     parser.add_argument("--dec-channels", type=int, default=32)
     parser.add_argument("--dec-kernel", type=int, default=5)
     parser.add_argument("--broadcast", type=int, default=8)
-    parser.add_argument("--decode-size", type=int, default=0, help="0: full size; else LowResolutionDecoder")
+    parser.add_argument(
+        "--decode-size",
+        type=int,
+        default=0,
+        help="0: full size; else LowResolutionDecoder",
+    )
     parser.add_argument("--saturation-weight", type=float, default=0.0)
     parser.add_argument("--condition", action="store_true")
+    parser.add_argument(
+        "--no-lstm",
+        action="store_true",
+        help="predictor = transformer only (residual by design)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 
@@ -192,6 +226,7 @@ def main():
         slot_mlp_dim=2 * args.slot_dim,
         init_mlp_dim=2 * args.slot_dim,
         predictor_ff_dim=4 * args.slot_dim,
+        predictor_lstm=not args.no_lstm,
         predictor_lstm_dim=2 * args.slot_dim,
         decoder_channels=args.dec_channels,
         decoder_kernel_size=args.dec_kernel,
@@ -204,8 +239,14 @@ def main():
     optimizer = torch.optim.Adam(model.parameters(), lr=args.lr)
     out_dir = Path(args.out) / args.name
     out_dir.mkdir(parents=True, exist_ok=True)
-    log = open(out_dir / "log.jsonl", "w")
-    print(json.dumps({"args": vars(args), "params": sum(p.numel() for p in model.parameters())}), file=log, flush=True)
+    log = open(out_dir / "log.jsonl", "w")  # noqa: SIM115 (flushed per line, open for the whole run)
+    print(
+        json.dumps(
+            {"args": vars(args), "params": sum(p.numel() for p in model.parameters())}
+        ),
+        file=log,
+        flush=True,
+    )
 
     num_episodes, num_frames = frames.shape[:2]
     start, train_seconds, step = time.perf_counter(), 0.0, 0
@@ -221,7 +262,12 @@ def main():
             model.centroids = block_centroids(labels[episodes, starts], object_names)
         for group in optimizer.param_groups:
             warm = min(1.0, (step + 1) / args.warmup)
-            group["lr"] = args.lr * warm * 0.5 * (1 + math.cos(math.pi * min(1.0, train_seconds / budget)))
+            group["lr"] = (
+                args.lr
+                * warm
+                * 0.5
+                * (1 + math.cos(math.pi * min(1.0, train_seconds / budget)))
+            )
         output = model(video)
         loss = weighted_mse(output["recon"], video, args.saturation_weight)
         optimizer.zero_grad()
@@ -231,13 +277,19 @@ def main():
         losses.append(loss.item())
         step += 1
         train_seconds += time.perf_counter() - tick
-        if step % args.eval_every == 0 or train_seconds >= budget or step >= args.max_steps:
+        if (
+            step % args.eval_every == 0
+            or train_seconds >= budget
+            or step >= args.max_steps
+        ):
             scores = evaluate(model, eval_frames, eval_labels, object_names)
             record = {
                 "step": step,
                 "train_s": round(train_seconds, 1),
                 "wall_s": round(time.perf_counter() - start, 1),
-                "frames_per_s": round(step * args.batch * args.clip_len / train_seconds, 2),
+                "frames_per_s": round(
+                    step * args.batch * args.clip_len / train_seconds, 2
+                ),
                 "loss": round(float(np.mean(losses[-50:])), 5),
                 **{k: round(v, 4) for k, v in scores.items()},
             }
@@ -245,7 +297,9 @@ def main():
             print(json.dumps(record), file=log, flush=True)
             print(args.name, json.dumps(record), flush=True)
     save_picture(model, eval_frames, eval_labels, object_names, out_dir / "slots.png")
-    torch.save({"config": vars(config), "state_dict": model.state_dict()}, out_dir / "savi.pt")
+    torch.save(
+        {"config": vars(config), "state_dict": model.state_dict()}, out_dir / "savi.pt"
+    )
     print(args.name, "final", json.dumps(losses_tail), flush=True)
 
 
