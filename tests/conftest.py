@@ -12,7 +12,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 torch.set_num_threads(1)
 sys.path.insert(0, str(Path(__file__).parent))
 
-from tiny_text_models import save_tiny_bert, save_tiny_t5  # noqa: E402
+from tiny_models import save_tiny_bert, save_tiny_t5  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -4,41 +4,13 @@ import pytest
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
 
+from tiny_models import HISTORY, ROLLOUT, SIZE, SLOT_DIM, SLOTS, tiny_savi, tiny_slotwm_config
+
 from lerobot_slotwm.configuration_slotwm import SlotWMConfig
 from lerobot_slotwm.modeling_slotwm import SlotWMPolicy
-from lerobot_slotwm.nn.action_decoder import ActionDecoderConfig
-from lerobot_slotwm.nn.lslotformer import WorldModelConfig
-from lerobot_slotwm.nn.savi import SAViConfig
 
-SIZE, SLOTS, SLOT_DIM, HISTORY, ROLLOUT = 16, 3, 16, 3, 2
 INSTRUCTIONS = ["push the red moon to the blue cube", "slide the star next to the pentagon"]
-
-
-def tiny_savi(**overrides):
-    sizes = dict(
-        num_slots=SLOTS, slot_dim=SLOT_DIM, image_size=SIZE, encoder_channels=8, encoder_mlp_dim=16, slot_mlp_dim=32,
-        init_mlp_dim=32, predictor_num_heads=2, predictor_ff_dim=32, predictor_lstm_dim=16, decoder_channels=8,
-        clip_len=3,
-    )  # fmt: skip
-    return SAViConfig(**{**sizes, **overrides})
-
-
-def make_config(stage, text_encoder, init_from=None, savi=None, features=None):
-    image = PolicyFeature(type=FeatureType.VISUAL, shape=(3, SIZE, SIZE))
-    slots = PolicyFeature(type=FeatureType.STATE, shape=(SLOTS, SLOT_DIM))
-    inputs = features or ({"observation.images.rgb": image} if stage == "savi" else {"observation.slots": slots})
-    return SlotWMConfig(
-        device="cpu",
-        stage=stage,
-        init_from=None if init_from is None else str(init_from),
-        text_encoder=text_encoder,
-        savi=savi or tiny_savi(),
-        world_model=WorldModelConfig(history=HISTORY, rollout=ROLLOUT, d_model=16, num_layers=1, num_heads=2, ff_dim=32),
-        action_decoder=ActionDecoderConfig(num_future=ROLLOUT, num_layers=1, num_heads=2, ff_dim=16),
-        input_features=inputs,
-        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(2,))},
-        push_to_hub=False,
-    )
+make_config = tiny_slotwm_config
 
 
 def savi_batch(batch_size=2):

@@ -6,13 +6,10 @@ import math
 import numpy as np
 import pytest
 import torch
-from lerobot.configs import FeatureType, PolicyFeature
 from PIL import Image
+from tiny_models import HISTORY, ROLLOUT, tiny_slotwm_config
 
-from lerobot_slotwm.configuration_slotwm import SlotWMConfig
 from lerobot_slotwm.modeling_slotwm import SlotWMPolicy
-from lerobot_slotwm.nn.lslotformer import WorldModelConfig
-from lerobot_slotwm.nn.savi import SAViConfig
 from lerobot_slotwm.quality.cli import main
 from lerobot_slotwm.quality.episodes import HeldOutEpisode, ObjectLabeller
 from lerobot_slotwm.quality.metrics import fg_ari, mean_best_overlap, psnr, ssim
@@ -145,29 +142,7 @@ def test_slots_that_are_exactly_the_objects_score_one():
 
 # --- the CLI on tiny random checkpoints ---------------------------------------------------------------------------
 
-SIZE, SLOTS, SLOT_DIM, HISTORY, ROLLOUT = 16, 3, 16, 3, 2
-
-
-def tiny_config(stage, text_encoder, init_from=None):
-    savi = SAViConfig(
-        num_slots=SLOTS, slot_dim=SLOT_DIM, image_size=SIZE, encoder_channels=8, encoder_mlp_dim=16, slot_mlp_dim=32,
-        init_mlp_dim=32, predictor_num_heads=2, predictor_ff_dim=32, predictor_lstm_dim=16, decoder_channels=8,
-    )  # fmt: skip
-    image = PolicyFeature(type=FeatureType.VISUAL, shape=(3, SIZE, SIZE))
-    slots = PolicyFeature(type=FeatureType.STATE, shape=(SLOTS, SLOT_DIM))
-    return SlotWMConfig(
-        device="cpu",
-        stage=stage,
-        init_from=None if init_from is None else str(init_from),
-        text_encoder=text_encoder,
-        savi=savi,
-        world_model=WorldModelConfig(
-            history=HISTORY, rollout=ROLLOUT, d_model=16, num_layers=1, num_heads=2, ff_dim=32
-        ),
-        input_features={"observation.images.rgb": image} if stage == "savi" else {"observation.slots": slots},
-        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(2,))},
-        push_to_hub=False,
-    )
+tiny_config = tiny_slotwm_config
 
 
 @pytest.fixture(scope="module")

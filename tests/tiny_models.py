@@ -1,4 +1,4 @@
-"""Tiny randomly initialised text encoders with word-level tokenizers, built offline (no hub) for the tests."""
+"""Tiny models for the tests, built offline (no hub): text encoders with word-level tokenizers, slotwm configs."""
 
 from pathlib import Path
 
@@ -51,3 +51,43 @@ def save_tiny_bert(folder: Path) -> str:
     )  # fmt: skip
     BertModel(config).save_pretrained(folder)
     return str(folder)
+
+
+# A slotwm policy small enough to train a few steps in a test: 16 x 16 frames, 3 slots of 16, 3 past frames, 2 rollout.
+SIZE, SLOTS, SLOT_DIM, HISTORY, ROLLOUT = 16, 3, 16, 3, 2
+
+
+def tiny_savi(**overrides):
+    from lerobot_slotwm.nn.savi import SAViConfig
+
+    sizes = dict(
+        num_slots=SLOTS, slot_dim=SLOT_DIM, image_size=SIZE, encoder_channels=8, encoder_mlp_dim=16, slot_mlp_dim=32,
+        init_mlp_dim=32, predictor_num_heads=2, predictor_ff_dim=32, predictor_lstm_dim=16, decoder_channels=8,
+        clip_len=3,
+    )  # fmt: skip
+    return SAViConfig(**{**sizes, **overrides})
+
+
+def tiny_slotwm_config(stage, text_encoder, init_from=None, savi=None, features=None):
+    """A tiny SlotWMConfig for `stage`, with the input features a dataset of that stage would give."""
+    from lerobot.configs import FeatureType, PolicyFeature
+
+    from lerobot_slotwm.configuration_slotwm import SlotWMConfig
+    from lerobot_slotwm.nn.action_decoder import ActionDecoderConfig
+    from lerobot_slotwm.nn.lslotformer import WorldModelConfig
+
+    image = PolicyFeature(type=FeatureType.VISUAL, shape=(3, SIZE, SIZE))
+    slots = PolicyFeature(type=FeatureType.STATE, shape=(SLOTS, SLOT_DIM))
+    inputs = features or ({"observation.images.rgb": image} if stage == "savi" else {"observation.slots": slots})
+    return SlotWMConfig(
+        device="cpu",
+        stage=stage,
+        init_from=None if init_from is None else str(init_from),
+        text_encoder=text_encoder,
+        savi=savi or tiny_savi(),
+        world_model=WorldModelConfig(history=HISTORY, rollout=ROLLOUT, d_model=16, num_layers=1, num_heads=2, ff_dim=32),
+        action_decoder=ActionDecoderConfig(num_future=ROLLOUT, num_layers=1, num_heads=2, ff_dim=16),
+        input_features=inputs,
+        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(2,))},
+        push_to_hub=False,
+    )
