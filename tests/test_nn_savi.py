@@ -4,7 +4,6 @@ import torch
 from lerobot_slotwm.nn.savi import SAVi, SAViConfig
 
 
-
 def tiny_config(**overrides) -> SAViConfig:
     sizes = dict(
         num_slots=3,
@@ -116,6 +115,14 @@ def test_decode_accepts_any_leading_dims():
     assert recon.shape == (2, 4, 5, 3, 16, 16) and masks.shape == (2, 4, 5, 3, 1, 16, 16)
 
 
+def test_a_lower_resolution_decoder_draws_fewer_pixels_and_upsamples_to_the_image_size():
+    full, low = SAVi(tiny_config()), SAVi(tiny_config(decoder_resolution=8))
+    assert len(low.decoder.convs) == len(full.decoder.convs) - 2  # one stride-2 layer (and its ReLU) fewer
+    recon, masks = low.decode(torch.randn(2, 3, 16))
+    assert recon.shape == (2, 3, 16, 16) and masks.shape == (2, 3, 1, 16, 16)
+    assert torch.allclose(masks.sum(dim=-4), torch.ones(2, 1, 16, 16))
+
+
 def test_wrong_image_size_is_a_clear_error():
     model = SAVi(tiny_config())
     with pytest.raises(ValueError, match="SAVi was built for 16x16 images, got 24x24"):
@@ -131,6 +138,7 @@ def test_wrong_image_size_is_a_clear_error():
         (dict(image_size=18, encoder_strides=(2, 2, 1, 1)), "not divisible by the product of encoder_strides"),
         (dict(decoder_broadcast_size=3), "must be a power of two"),
         (dict(predictor_num_heads=3), "divisible by predictor_num_heads=3"),
+        (dict(decoder_resolution=32), "decoder_resolution must be between 1 and image_size=16"),
     ],
 )
 def test_bad_config_is_a_clear_error(overrides, message):

@@ -55,6 +55,10 @@ class SAViConfig:
     decoder_broadcast_size: int | None = None
     decoder_channels: int = 64
     decoder_kernel_size: int = 5
+    # Side of the image the decoder draws; None: image_size. A smaller one is upsampled bilinearly (RGB and alpha
+    # logits, before the softmax over slots) to image_size: the cheaper decoder option. Decoding 64 px frames at 32
+    # trained 2.7x more frames/s on a CPU (benchmarks/RESULTS_cpu_recipe.md).
+    decoder_resolution: int | None = None
     # Frames per training clip (the predictor's LSTM state is reset at each clip start).
     clip_len: int = 6
 
@@ -79,11 +83,17 @@ class SAViConfig:
                 f"SAViConfig.image_size={self.image_size} is not divisible by the product of "
                 f"encoder_strides={self.resolved_encoder_strides} ({stride_product})"
             )
-        ratio = self.image_size / self.resolved_broadcast_size
+        if not 1 <= self.resolved_decoder_resolution <= self.image_size:
+            raise ValueError(
+                f"SAViConfig.decoder_resolution must be between 1 and image_size={self.image_size}, "
+                f"got {self.decoder_resolution}"
+            )
+        ratio = self.resolved_decoder_resolution / self.resolved_broadcast_size
         if ratio < 1 or ratio != 2 ** round(math.log2(ratio)):
             raise ValueError(
-                f"SAViConfig.image_size / decoder_broadcast_size must be a power of two (the decoder "
-                f"doubles the grid until it is full size), got {self.image_size} / {self.resolved_broadcast_size}"
+                f"SAViConfig decoder_resolution / decoder_broadcast_size must be a power of two (the decoder doubles "
+                f"the grid until it is {self.resolved_decoder_resolution} px), got "
+                f"{self.resolved_decoder_resolution} / {self.resolved_broadcast_size}"
             )
         if self.slot_dim % self.predictor_num_heads != 0:
             raise ValueError(
@@ -97,6 +107,10 @@ class SAViConfig:
             return tuple(self.encoder_strides)
         first = 2 if self.image_size >= 128 else 1
         return (first, 1, 1, 1)
+
+    @property
+    def resolved_decoder_resolution(self) -> int:
+        return self.image_size if self.decoder_resolution is None else self.decoder_resolution
 
     @property
     def resolved_broadcast_size(self) -> int:
@@ -260,15 +274,17 @@ class SpatialBroadcastDecoder(nn.Module):
     """Each slot alone -> an RGB image and an alpha logit (B*K, 4, H, W). Shared over slots.
 
     The slot is copied to every cell of a small grid, a position embedding tells the cells apart,
-    and stride-2 transposed convs double the grid until it is full size; one stride-1 layer and a
-    1x1 conv to 4 channels follow (SlotFormer's layout).
+    and stride-2 transposed convs double the grid until it is `decoder_resolution`; one stride-1
+    layer and a 1x1 conv to 4 channels follow (SlotFormer's layout), then a bilinear upsampling to
+    the image size if the decoder draws smaller.
     """
 
     def __init__(self, config: SAViConfig):
         super().__init__()
         self.broadcast_size = config.resolved_broadcast_size
         self.position = SoftPositionEmbedding(config.slot_dim, self.broadcast_size)
-        num_upsamplings = round(math.log2(config.image_size / self.broadcast_size))
+        self.image_size = config.image_size
+        num_upsamplings = round(math.log2(config.resolved_decoder_resolution / self.broadcast_size))
         kernel, padding = config.decoder_kernel_size, config.decoder_kernel_size // 2
         layers = []
         in_channels = config.slot_dim
@@ -291,7 +307,10 @@ class SpatialBroadcastDecoder(nn.Module):
         """slots (M, D) -> (M, 4, H, W)."""
         grid = slots[:, None, None, :].expand(-1, self.broadcast_size, self.broadcast_size, -1)
         grid = self.position(grid).permute(0, 3, 1, 2)
-        return self.convs(grid)
+        decoded = self.convs(grid)
+        if decoded.shape[-1] != self.image_size:
+            decoded = F.interpolate(decoded, size=(self.image_size, self.image_size), mode="bilinear", align_corners=False)
+        return decoded
 
 
 class SAVi(nn.Module):
