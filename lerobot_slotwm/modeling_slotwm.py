@@ -11,7 +11,6 @@ instruction and decodes the action. `reset()` forgets all of that between episod
 """
 
 import contextvars
-import json
 import os
 from pathlib import Path
 
@@ -223,10 +222,9 @@ def read_checkpoint(checkpoint: str) -> tuple[SlotWMConfig, dict[str, Tensor]]:
     else:
         config_file = Path(hf_hub_download(checkpoint, CONFIG_NAME))
         weights_file = Path(hf_hub_download(checkpoint, WEIGHTS_NAME))
-    policy_type = json.loads(config_file.read_text()).get("type")
-    if policy_type != "slotwm":
-        raise ValueError(f"{checkpoint} is a {policy_type!r} checkpoint, not a slotwm one")
     config = PreTrainedConfig.from_pretrained(os.fspath(config_file.parent))
+    if not isinstance(config, SlotWMConfig):
+        raise ValueError(f"{checkpoint} is a {config.type!r} checkpoint, not a slotwm one")
     return config, load_file(os.fspath(weights_file))
 
 
