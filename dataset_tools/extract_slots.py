@@ -2,7 +2,8 @@
 
 SAVi runs recurrently over each WHOLE episode, frame after frame, as it does at inference; the world-model and
 action-decoder stages then train on these slots. The output holds `observation.slots` (K x D float32),
-`observation.state`, `action`, the task and, if the source has it, `episode_seed`, but no images: LeRobot applies
+`observation.state`, `action`, the task and, if the source has them, `episode_seed` and `observation.block_positions`
+(a conditioned SAVi starts each episode from its first frame's), but no images: LeRobot applies
 one window of delta indices to every observation key, so images left in would be decoded for nothing at every
 training sample. The source dataset is only read.
 """
@@ -13,11 +14,11 @@ import numpy as np
 from tqdm import tqdm
 
 from .arguments import add_output_arguments, output_target
-from .features import ACTION_KEY, EPISODE_SEED_KEY, FPS, IMAGE_KEY, STATE_KEY
+from .features import ACTION_KEY, BLOCK_POSITIONS_KEY, EPISODE_SEED_KEY, FPS, IMAGE_KEY, STATE_KEY
 from .writer import OutputTarget, ResumableDatasetWriter
 
 SLOTS_KEY = "observation.slots"
-CARRIED_KEYS = (STATE_KEY, ACTION_KEY, EPISODE_SEED_KEY)
+CARRIED_KEYS = (STATE_KEY, ACTION_KEY, EPISODE_SEED_KEY, BLOCK_POSITIONS_KEY)
 
 
 def slots_features(source_features: dict, num_slots: int, slot_dim: int) -> dict:
@@ -59,6 +60,18 @@ def extract_slots(
         )
     if source.meta.fps != FPS:
         raise ValueError(f"{source.root}: fps is {source.meta.fps}, Language-Table datasets are {FPS} fps")
+    if savi.config.num_conditioned_slots and BLOCK_POSITIONS_KEY not in source.meta.features:
+        raise ValueError(
+            f"{source.root}: the SAVi of {savi_checkpoint} starts from the blocks' positions, but the dataset has no "
+            f"{BLOCK_POSITIONS_KEY!r}; only `slotwm-data collect` records it"
+        )
+    if savi.config.num_conditioned_slots:
+        num_blocks = source.meta.features[BLOCK_POSITIONS_KEY]["shape"][0]
+        if num_blocks != savi.config.num_conditioned_slots:
+            raise ValueError(
+                f"{source.root}: {BLOCK_POSITIONS_KEY!r} has {num_blocks} blocks, but the SAVi of {savi_checkpoint} "
+                f"conditions {savi.config.num_conditioned_slots} slots on them"
+            )
     features = slots_features(source.meta.features, savi.config.num_slots, savi.config.slot_dim)
     settings = {"command": "extract-slots", "savi": str(savi_checkpoint), "source": str(source.root),
                 "image_key": image_key}  # fmt: skip
@@ -73,7 +86,11 @@ def extract_slots(
                     [source[i] for i in range(episodes[e]["dataset_from_index"], episodes[e]["dataset_to_index"])]
                     for e in batch
                 ]
-                slots = _encode_episodes(savi, [[s[image_key] for s in ep] for ep in samples], device, torch)
+                first_positions = None
+                if savi.config.num_conditioned_slots:
+                    first_positions = torch.stack([ep[0][BLOCK_POSITIONS_KEY] for ep in samples])
+                videos = [[s[image_key] for s in ep] for ep in samples]
+                slots = _encode_episodes(savi, videos, first_positions, device, torch)
                 for episode_samples, episode_slots in zip(samples, slots, strict=True):
                     writer.add_episode("train", _frames(episode_samples, episode_slots, features))
                 writer.advance(batch[-1] + 1)
@@ -81,14 +98,17 @@ def extract_slots(
     return total
 
 
-def _encode_episodes(savi, episodes: list[list], device: str, torch) -> list[np.ndarray]:
+def _encode_episodes(savi, episodes: list[list], first_positions, device: str, torch) -> list[np.ndarray]:
     """Run SAVi over several whole episodes at once, frame by frame; shorter episodes are padded with their last
-    frame (those slots are dropped). Returns one (T_e, K, D) float32 array per episode."""
+    frame (those slots are dropped). `first_positions` (E, n, 2): a conditioned SAVi's first-frame block positions.
+    Returns one (T_e, K, D) float32 array per episode."""
     lengths = [len(frames) for frames in episodes]
     padded = torch.stack([torch.stack(frames + [frames[-1]] * (max(lengths) - len(frames))) for frames in episodes])
     padded = padded.to(device) * 2 - 1  # (E, T, 3, H, W) in [-1, 1]
     with torch.no_grad():
-        state = savi.initial_state(len(episodes))
+        if first_positions is not None:
+            first_positions = first_positions.to(device)
+        state = savi.initial_state(len(episodes), first_positions)
         per_frame = []
         for t in range(padded.shape[1]):
             slots, _, state = savi.step(padded[:, t], state)

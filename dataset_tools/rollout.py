@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .features import ACTION_KEY, EPISODE_SEED_KEY, IMAGE_KEY, STATE_KEY
+from .features import ACTION_KEY, BLOCK_POSITIONS_KEY, EPISODE_SEED_KEY, IMAGE_KEY, STATE_KEY
 
 
 @dataclass
@@ -20,6 +20,7 @@ class OracleEpisode:
     images: np.ndarray  # (T, H, W, 3) uint8
     states: np.ndarray  # (T, 4) float32: effector xy, effector target xy
     actions: np.ndarray  # (T, 2) float32
+    block_positions: np.ndarray  # (T, num_blocks, 2) float32: (row, column) in [0, 1] of the image
 
     def frames(self) -> list[dict]:
         seed = np.array([self.seed], dtype=np.int64)
@@ -28,6 +29,7 @@ class OracleEpisode:
                 IMAGE_KEY: self.images[t],
                 STATE_KEY: self.states[t],
                 ACTION_KEY: self.actions[t],
+                BLOCK_POSITIONS_KEY: self.block_positions[t],
                 EPISODE_SEED_KEY: seed,
                 "task": self.instruction,
             }
@@ -40,13 +42,14 @@ def run_oracle_episode(env, oracle, seed: int) -> OracleEpisode:
     observation, info = env.reset(seed=seed)
     oracle.reset()
     instruction = env.task_description
-    images, states, actions = [], [], []
+    images, states, actions, block_positions = [], [], [], []
     terminated = truncated = False
     while not (terminated or truncated):
         action = np.asarray(oracle.act(), dtype=np.float32)
         images.append(np.array(observation["rgb"], dtype=np.uint8))
         states.append(np.concatenate([observation["effector_translation"], observation["effector_target_translation"]]))
         actions.append(action)
+        block_positions.append(observation["block_positions"])
         observation, _, terminated, truncated, info = env.step(action)
     return OracleEpisode(
         seed=seed,
@@ -55,6 +58,7 @@ def run_oracle_episode(env, oracle, seed: int) -> OracleEpisode:
         images=np.stack(images),
         states=np.stack(states).astype(np.float32),
         actions=np.stack(actions),
+        block_positions=np.stack(block_positions).astype(np.float32),
     )
 
 

@@ -5,10 +5,13 @@ lerobot-train, 4. extract-slots, 5. the world model, 6. the action decoder, 7. l
 Everything goes to `outputs/demo/` (or --out); a step whose result exists is skipped, so an interrupted demo
 continues where it stopped. The sizes are configs/cpu/'s with few steps: the success rate it prints is real, but
 this is a smoke run of the pipeline, not the recipe (that is `configs/cpu/` with its full step counts).
+
+The command builders and `run_step` are shared with benchmarks/reproduce_table1.py (the full experiment).
 """
 
 import argparse
 import json
+import shlex
 import shutil
 import subprocess
 import sys
@@ -23,24 +26,79 @@ BIN = Path(sys.executable).parent
 IMAGE_SIZE = 64
 
 
-def run_step(name: str, done: Path, command: list[str]) -> None:
-    """Run one pipeline command unless its output `done` exists; a failed step leaves no `done` behind."""
+def run_step(name: str, done: Path, command: list[str], log: Path | None = None, tag: str = "demo") -> None:
+    """Run one pipeline command unless its output `done` exists; a failed step leaves no `done` behind.
+
+    With `log`, the command's output also goes to that file (appended): LeRobot's commands log only to the terminal.
+    """
     if done.exists():
-        print(f"[demo] {name}: already done ({done})")
+        print(f"[{tag}] {name}: already done ({done})")
         return
-    print(f"[demo] {name}: {' '.join(command)}", flush=True)
+    print(f"[{tag}] {name}: {shlex.join(command)}", flush=True)
     start = time.monotonic()
-    subprocess.run(command, check=True)
-    print(f"[demo] {name}: {time.monotonic() - start:.0f} s", flush=True)
+    if log is None:
+        subprocess.run(command, check=True)
+    else:
+        _run_teed(command, log)
+    print(f"[{tag}] {name}: {time.monotonic() - start:.0f} s", flush=True)
 
 
-def train_command(stage: str, dataset: Path, repo_id: str, output: Path, steps: int, *extra: str) -> list[str]:
-    if output.exists() and not (output / "checkpoints" / "last").exists():
-        shutil.rmtree(output)  # an interrupted run without a checkpoint: lerobot-train refuses an existing folder
+def _run_teed(command: list[str], log: Path) -> None:
+    """Run `command`, copying its stdout and stderr byte for byte to the terminal and to `log`."""
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with log.open("ab") as file, subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT) as process:
+        for chunk in iter(lambda: process.stdout.read1(1 << 16), b""):
+            sys.stdout.buffer.write(chunk)
+            sys.stdout.buffer.flush()
+            file.write(chunk)
+    if process.returncode:
+        raise subprocess.CalledProcessError(process.returncode, command)
+
+
+def train_command(output: Path, config: Path | None, *flags: str, clear_unfinished: bool = True) -> list[str]:
+    """`lerobot-train [--config_path=config] --output_dir=output flags...`.
+
+    An interrupted run that saved a checkpoint continues from it the LeRobot way (`--resume=true` with the
+    checkpoint's train_config.json; `flags` still override it); one that saved none starts over: its folder is
+    deleted here (unless not `clear_unfinished`, for a dry run), since lerobot-train refuses an existing one.
+    """
+    checkpoint = output / "checkpoints" / "last" / "pretrained_model"
+    if checkpoint.exists():
+        source = ["--resume=true", f"--config_path={checkpoint / 'train_config.json'}"]
+    else:
+        if output.exists() and clear_unfinished:
+            shutil.rmtree(output)
+        source = [] if config is None else [f"--config_path={config}"]
+    return [str(BIN / "lerobot-train"), *source, f"--output_dir={output}", *flags]
+
+
+def dataset_flags(root: Path, repo_id: str) -> list[str]:
+    return [f"--dataset.repo_id={repo_id}", f"--dataset.root={root}"]
+
+
+def collect_command(root: Path, repo_id: str, episodes: int) -> list[str]:
+    """Scripted-oracle block2block demos with the 4 seen blocks at IMAGE_SIZE, the data every stage trains on."""
     return [
-        str(BIN / "lerobot-train"), f"--config_path={CONFIGS / f'{stage}.json'}", f"--dataset.repo_id={repo_id}",
-        f"--dataset.root={dataset}", f"--output_dir={output}", f"--steps={steps}", f"--save_freq={steps}",
-        "--log_freq=25", *extra,
+        str(BIN / "slotwm-data"), "collect", "--task=block2block", "--blocks=4", f"--episodes={episodes}",
+        "--image-size", str(IMAGE_SIZE), str(IMAGE_SIZE), "--storage=image", "--workers=2",
+        f"--repo-id={repo_id}", f"--root={root}", "--resume",
+    ]  # fmt: skip
+
+
+def extract_slots_command(savi: Path, demos: Path, demos_repo_id: str, slots: Path, slots_repo_id: str) -> list[str]:
+    return [
+        str(BIN / "slotwm-data"), "extract-slots", f"--savi={savi}", f"--dataset-repo-id={demos_repo_id}",
+        f"--dataset-root={demos}", f"--repo-id={slots_repo_id}", f"--root={slots}", "--resume",
+    ]  # fmt: skip
+
+
+def eval_command(policy: Path, output: Path, episodes: int, batch_size: int, *env_flags: str) -> list[str]:
+    """lerobot-eval in our simulator at IMAGE_SIZE, synchronous envs (no worker processes on a small machine)."""
+    return [
+        str(BIN / "lerobot-eval"), f"--policy.path={policy}", "--env.type=language_table",
+        f"--env.observation_height={IMAGE_SIZE}", f"--env.observation_width={IMAGE_SIZE}", *env_flags,
+        f"--eval.n_episodes={episodes}", f"--eval.batch_size={batch_size}", "--eval.use_async_envs=false",
+        f"--output_dir={output}",
     ]  # fmt: skip
 
 
@@ -64,35 +122,31 @@ def main(argv: list[str] | None = None) -> None:
         steps = sum(steps for _, steps in results) / len(results)
         print(f"| {family} | {100 * rate:.0f}% | {steps:.0f} |", flush=True)
 
+    def train(stage: str, dataset: Path, repo_id: str, steps: int, *extra: str) -> list[str]:
+        return train_command(
+            out / stage, CONFIGS / f"{stage}.json", *dataset_flags(dataset, repo_id),
+            f"--steps={steps}", f"--save_freq={steps}", "--log_freq=25", *extra,
+        )  # fmt: skip
+
     demos, slots = out / "data" / "demos", out / "data" / "slots"
-    run_step("2. collect", demos, [
-        str(BIN / "slotwm-data"), "collect", "--task=block2block", "--blocks=4", f"--episodes={args.demos}",
-        "--image-size", str(IMAGE_SIZE), str(IMAGE_SIZE), "--storage=image", "--workers=2",
-        "--repo-id=local/demo_demos", f"--root={demos}", "--resume",
-    ])  # fmt: skip
+    run_step("2. collect", demos, collect_command(demos, "local/demo_demos", args.demos))
     savi = out / "savi" / "checkpoints" / "last" / "pretrained_model"
-    run_step("3. train SAVi", savi, train_command("savi", demos, "local/demo_demos", out / "savi", args.savi_steps))
-    run_step("4. extract slots", slots, [
-        str(BIN / "slotwm-data"), "extract-slots", f"--savi={savi}", "--dataset-repo-id=local/demo_demos",
-        f"--dataset-root={demos}", "--repo-id=local/demo_slots", f"--root={slots}", "--resume",
-    ])  # fmt: skip
+    run_step("3. train SAVi", savi, train("savi", demos, "local/demo_demos", args.savi_steps))
+    run_step(
+        "4. extract slots", slots, extract_slots_command(savi, demos, "local/demo_demos", slots, "local/demo_slots")
+    )
     world_model = out / "world_model" / "checkpoints" / "last" / "pretrained_model"
-    run_step("5. train the world model", world_model, train_command(
-        "world_model", slots, "local/demo_slots", out / "world_model", args.world_model_steps,
-        f"--policy.init_from={savi}",
+    run_step("5. train the world model", world_model, train(
+        "world_model", slots, "local/demo_slots", args.world_model_steps, f"--policy.init_from={savi}"
     ))  # fmt: skip
     policy = out / "action_decoder" / "checkpoints" / "last" / "pretrained_model"
-    run_step("6. train the action decoder", policy, train_command(
-        "action_decoder", slots, "local/demo_slots", out / "action_decoder", args.action_decoder_steps,
-        f"--policy.init_from={world_model}",
+    run_step("6. train the action decoder", policy, train(
+        "action_decoder", slots, "local/demo_slots", args.action_decoder_steps, f"--policy.init_from={world_model}"
     ))  # fmt: skip
     eval_dir = out / "eval"
-    run_step("7. lerobot-eval", eval_dir / "eval_info.json", [
-        str(BIN / "lerobot-eval"), f"--policy.path={policy}", "--env.type=language_table", "--env.task=block2block",
-        "--env.blocks=4", f"--env.observation_height={IMAGE_SIZE}", f"--env.observation_width={IMAGE_SIZE}",
-        f"--eval.n_episodes={args.eval_episodes}", "--eval.batch_size=2", "--eval.use_async_envs=false",
-        f"--output_dir={eval_dir}",
-    ])  # fmt: skip
+    run_step("7. lerobot-eval", eval_dir / "eval_info.json", eval_command(
+        policy, eval_dir, args.eval_episodes, 2, "--env.task=block2block", "--env.blocks=4"
+    ))  # fmt: skip
     overall = json.loads((eval_dir / "eval_info.json").read_text())["overall"]
     print(
         f"[demo] slotwm on block2block, 4 blocks: {overall['pc_success']:.1f}% success at 0.05 over "

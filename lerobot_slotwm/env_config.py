@@ -4,7 +4,9 @@
         --env.success_threshold=0.075 --eval.n_episodes=200 --eval.batch_size=8
 
 LeRobot sees the env through `pixels={"rgb": HWC uint8}` and `agent_pos` (effector xy + effector target xy), which
-its `preprocess_observation` turns into `observation.images.rgb` and `observation.state`. The simulator's other keys
+its `preprocess_observation` turns into `observation.images.rgb` and `observation.state`, and `block_positions`
+(where each block is in the image), which it passes on as `observation.block_positions` (a conditioned SAVi starts
+from the first frame's; LeRobot's own policies ignore it unless trained on it). The simulator's other keys
 (the SPEC's `rgb`, `instruction`, ...) are filtered out here: LeRobot would otherwise pass them on to the policy as
 float tensors. The instruction reaches the policy as the `task` string (lerobot-eval reads `task_description`).
 """
@@ -18,13 +20,13 @@ import gymnasium as gym
 from gymnasium.wrappers import FilterObservation
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
-from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE, OBS_STR
 
 from lerobot_slotwm.sim.blocks import BLOCK_SETS
 from lerobot_slotwm.sim.env import LanguageTableEnv
 from lerobot_slotwm.sim.tasks import FAMILIES
 
-LEROBOT_OBSERVATION_KEYS = ("pixels", "agent_pos")
+LEROBOT_OBSERVATION_KEYS = ("pixels", "agent_pos", "block_positions")
 
 
 def make_language_table_env(**gym_kwargs) -> gym.Env:
@@ -61,6 +63,7 @@ class LanguageTableEnvConfig(EnvConfig):
             ACTION: ACTION,
             "agent_pos": OBS_STATE,
             "pixels/rgb": f"{OBS_IMAGES}.rgb",
+            "block_positions": f"{OBS_STR}.block_positions",
         }
     )
 
@@ -72,6 +75,7 @@ class LanguageTableEnvConfig(EnvConfig):
         if self.fps != 10:
             raise ValueError(f"--env.fps={self.fps}: the simulator is controlled at 10 Hz (24 physics sub-steps per step)")
         self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(4,))
+        self.features["block_positions"] = PolicyFeature(type=FeatureType.STATE, shape=(len(BLOCK_SETS[self.blocks]), 2))
         self.features["pixels/rgb"] = PolicyFeature(
             type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
         )

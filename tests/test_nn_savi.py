@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from lerobot_slotwm.nn.savi import SAVi, SAViConfig
+from lerobot_slotwm.nn.savi import SAVi, SAViConfig, saturation
 
 
 def tiny_config(**overrides) -> SAViConfig:
@@ -34,6 +34,18 @@ def moving_squares_video(batch_size: int, num_frames: int, size: int, seed: int 
                 y, x = min(y + t, size - 4), min(x + t, size - 4)
                 video[b, t, :, y : y + 4, x : x + 4] = torch.tensor(colour)[:, None, None]
     return video
+
+
+def square_positions(video: torch.Tensor) -> torch.Tensor:
+    """(B, T, 2, 2): the (y, x) centre in [0, 1] of the red and of the blue square of `moving_squares_video`."""
+    size = video.shape[-1]
+    pixel_centres = (torch.arange(size, dtype=torch.float32) + 0.5) / size
+    rows, columns = torch.meshgrid(pixel_centres, pixel_centres, indexing="ij")
+    red = (video[:, :, 0] == 1.0) & (video[:, :, 2] == -1.0)
+    blue = (video[:, :, 0] == -1.0) & (video[:, :, 2] == 1.0)
+    masks = torch.stack([red, blue], dim=2).float()  # (B, T, 2, H, W)
+    area = masks.sum(dim=(-2, -1))
+    return torch.stack([(masks * rows).sum(dim=(-2, -1)) / area, (masks * columns).sum(dim=(-2, -1)) / area], dim=-1)
 
 
 def test_paper_rules_for_strides_and_broadcast_size():
@@ -139,6 +151,8 @@ def test_wrong_image_size_is_a_clear_error():
         (dict(decoder_broadcast_size=3), "must be a power of two"),
         (dict(predictor_num_heads=3), "divisible by predictor_num_heads=3"),
         (dict(decoder_resolution=32), "decoder_resolution must be between 1 and image_size=16"),
+        (dict(num_conditioned_slots=4), "num_conditioned_slots must be between 0 and num_slots=3, got 4"),
+        (dict(position_loss_weight=1.0), "position_loss_weight needs num_conditioned_slots > 0"),
     ],
 )
 def test_bad_config_is_a_clear_error(overrides, message):
@@ -159,3 +173,72 @@ def test_reconstruction_loss_falls_when_overfitting_a_tiny_batch():
         optimizer.step()
         losses.append(loss.item())
     assert losses[-1] < 0.3 * losses[0], losses
+
+
+# --- the conditional variant and the loss options -----------------------------------------------------------------
+
+
+def test_conditioned_first_slots_come_from_the_positions_and_not_from_later_frames():
+    torch.manual_seed(0)
+    model = SAVi(tiny_config(num_conditioned_slots=2))
+    assert model.initial_latents.shape == (1, 1, 16)  # only the unconditioned slot is learned
+    video = moving_squares_video(1, 3, 16)
+    positions = square_positions(video)[:, 0]  # (1, 2, 2)
+    moved = positions.flip(1)  # the two squares' positions swapped
+    later_frame_changed = video.clone()
+    later_frame_changed[:, 2] = 1.0
+    with torch.no_grad():
+        start, start_moved = model.initial_state(1, positions).slots, model.initial_state(1, moved).slots
+        slots = model.encode(video, positions)
+        assert not torch.allclose(start[:, :2], start_moved[:, :2], atol=1e-4)
+        assert torch.equal(start[:, 2], start_moved[:, 2])  # the learned slot does not read the positions
+        assert not torch.allclose(slots[:, 0], model.encode(video, moved)[:, 0], atol=1e-4)
+        assert torch.allclose(slots[:, 0], model.encode(later_frame_changed, positions)[:, 0])
+
+
+def test_conditioned_savi_without_or_with_wrongly_shaped_positions_is_a_clear_error():
+    model = SAVi(tiny_config(num_conditioned_slots=2))
+    video = moving_squares_video(1, 3, 16)
+    with pytest.raises(ValueError, match=r"num_conditioned_slots=2.*positions of shape \(B, 2, 2\) is required"):
+        model.encode(video)
+    with pytest.raises(ValueError, match=r"positions of shape \(B=1, 2, 2\).*got \(1, 3, 2\)"):
+        model.initial_state(1, torch.zeros(1, 3, 2))
+    with pytest.raises(ValueError, match=r"positions of shape \(B=1, 3, 2, 2\).*got \(1, 2, 2\)"):
+        model(video, square_positions(video)[:, 0])  # training needs every frame's positions
+
+
+def test_saturation_weight_makes_an_error_on_a_coloured_pixel_cost_more_than_on_a_grey_one():
+    video = torch.full((1, 1, 3, 16, 16), 0.0)  # mid grey
+    video[..., 4, 4] = torch.tensor([1.0, -1.0, -1.0])  # one pure red pixel
+    assert saturation(video)[..., 0, 4, 4].item() == pytest.approx(1.0)
+    assert saturation(video)[..., 0, 8, 8].item() == pytest.approx(0.0)
+
+    def loss_with_error_at(model, row, column):
+        reconstruction = video.clone()
+        reconstruction[..., row, column] += 0.1
+        model.decode = lambda slots: (reconstruction, torch.ones(1, 1, 3, 1, 16, 16) / 3)
+        return model(video)["loss"].item()
+
+    plain, weighted = SAVi(tiny_config()), SAVi(tiny_config(saturation_loss_weight=4.0))
+    assert loss_with_error_at(plain, 4, 4) == pytest.approx(loss_with_error_at(plain, 8, 8))
+    # Both errors are in one frame, so its normalisation cancels: the ratio is (1 + 4 * 1) / (1 + 4 * 0).
+    assert loss_with_error_at(weighted, 4, 4) == pytest.approx(5 * loss_with_error_at(weighted, 8, 8))
+
+
+def test_position_loss_falls_with_the_reconstruction_when_overfitting_a_tiny_batch():
+    torch.manual_seed(0)
+    model = SAVi(tiny_config(num_conditioned_slots=2, position_loss_weight=1.0))
+    video = moving_squares_video(2, 3, 16)
+    positions = square_positions(video)  # (2, 3, 2, 2): every frame's, which the read-out is asked for
+    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    losses, position_errors = [], []
+    for _ in range(40):
+        out = model(video, positions)
+        optimizer.zero_grad()
+        out["loss"].backward()
+        optimizer.step()
+        losses.append(out["loss"].item())
+        position_errors.append(out["position_error"].mean().item())
+    assert out["position_error"].shape == out["recon_error"].shape == (2, 3)
+    assert losses[-1] < 0.5 * losses[0], losses  # 0.19-0.38 over torch seeds 0-3
+    assert position_errors[-1] < 0.3 * position_errors[0], position_errors  # 0.04-0.14

@@ -12,9 +12,11 @@ import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 SIZE = 32
+# configs/cpu/ conditions 4 slots on the 4 blocks: one more for the rest of the scene.
+NUM_SLOTS = 5
 BIN = Path(sys.executable).parent
 TINY_SAVI = [
-    f"--policy.savi.image_size={SIZE}", "--policy.savi.num_slots=3", "--policy.savi.slot_dim=16",
+    f"--policy.savi.image_size={SIZE}", f"--policy.savi.num_slots={NUM_SLOTS}", "--policy.savi.slot_dim=16",
     "--policy.savi.encoder_channels=8", "--policy.savi.encoder_mlp_dim=16", "--policy.savi.slot_mlp_dim=32",
     "--policy.savi.init_mlp_dim=32", "--policy.savi.predictor_num_heads=2", "--policy.savi.predictor_ff_dim=32",
     "--policy.savi.predictor_lstm_dim=16", "--policy.savi.decoder_channels=8", "--policy.savi.clip_len=3",
@@ -70,7 +72,7 @@ def test_three_stages_train_with_lerobot_train_and_the_result_runs_in_lerobot_ev
     demos = LeRobotDataset("local/demos", root=oracle_demos)
     assert slots.meta.total_frames == demos.meta.total_frames
     assert "observation.images.rgb" not in slots.meta.features
-    assert tuple(slots[0]["observation.slots"].shape) == (3, 16)
+    assert tuple(slots[0]["observation.slots"].shape) == (NUM_SLOTS, 16)
     assert slots[0]["task"] == demos[0]["task"]
 
     text = f"--policy.text_encoder={tiny_t5}"

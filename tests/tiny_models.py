@@ -69,22 +69,27 @@ def tiny_savi(**overrides):
 
 
 def tiny_slotwm_config(stage, text_encoder, init_from=None, savi=None, features=None):
-    """A tiny SlotWMConfig for `stage`, with the input features a dataset of that stage would give."""
+    """A tiny SlotWMConfig for `stage`, with the input features a dataset of that stage would give (with the blocks'
+    positions when `savi` is conditioned, as `slotwm-data collect` and `extract-slots` record them)."""
     from lerobot.configs import FeatureType, PolicyFeature
 
     from lerobot_slotwm.configuration_slotwm import SlotWMConfig
     from lerobot_slotwm.nn.action_decoder import ActionDecoderConfig
     from lerobot_slotwm.nn.lslotformer import WorldModelConfig
 
+    savi = savi or tiny_savi()
     image = PolicyFeature(type=FeatureType.VISUAL, shape=(3, SIZE, SIZE))
-    slots = PolicyFeature(type=FeatureType.STATE, shape=(SLOTS, SLOT_DIM))
+    slots = PolicyFeature(type=FeatureType.STATE, shape=(savi.num_slots, SLOT_DIM))
     inputs = features or ({"observation.images.rgb": image} if stage == "savi" else {"observation.slots": slots})
+    if features is None and savi.num_conditioned_slots:
+        positions = PolicyFeature(type=FeatureType.STATE, shape=(savi.num_conditioned_slots, 2))
+        inputs = {**inputs, "observation.block_positions": positions}
     return SlotWMConfig(
         device="cpu",
         stage=stage,
         init_from=None if init_from is None else str(init_from),
         text_encoder=text_encoder,
-        savi=savi or tiny_savi(),
+        savi=savi,
         world_model=WorldModelConfig(history=HISTORY, rollout=ROLLOUT, d_model=16, num_layers=1, num_heads=2, ff_dim=32),
         action_decoder=ActionDecoderConfig(num_future=ROLLOUT, num_layers=1, num_heads=2, ff_dim=16),
         input_features=inputs,

@@ -10,6 +10,8 @@ budget, and scores it every --eval-every steps on held-out episodes, run recurre
   barely move, so they are in the median frame.)
 - --condition: the first frame's slots come from the 4 blocks' centroids (+ 2 learned slots for arm and board),
   SAVi's conditional variant.
+- --position-weight W (with --condition): an extra loss W * MSE between a linear read-out of each conditioned slot
+  and its block's centroid, at every frame of the clip, so that a slot is trained to keep its block over time.
 
     OMP_NUM_THREADS=1 python benchmarks/cpu_recipe/train_savi.py --train /tmp/g_reset64_train.npz \
         --eval /tmp/g_reset64_eval.npz --minutes 10 --name T1 --out /tmp/g_runs
@@ -64,6 +66,7 @@ class ConditionedSAVi(SAVi):
         self.position_mlp = nn.Sequential(
             nn.Linear(2, 256), nn.ReLU(), nn.Linear(256, config.slot_dim)
         )
+        self.position_head = nn.Linear(config.slot_dim, 2)
         self.centroids: torch.Tensor | None = None  # set per batch: (B, 4, 2)
 
     def initial_state(self, batch_size: int) -> SAViState:
@@ -198,6 +201,7 @@ def main():
     )
     parser.add_argument("--saturation-weight", type=float, default=0.0)
     parser.add_argument("--condition", action="store_true")
+    parser.add_argument("--position-weight", type=float, default=0.0)
     parser.add_argument(
         "--no-lstm",
         action="store_true",
@@ -270,6 +274,10 @@ def main():
             )
         output = model(video)
         loss = weighted_mse(output["recon"], video, args.saturation_weight)
+        if args.position_weight:
+            clip_centroids = block_centroids(labels[episodes[:, None], clip_index], object_names)
+            read_out = model.position_head(output["slots"][:, :, :NUM_BLOCKS])
+            loss = loss + args.position_weight * F.mse_loss(read_out, clip_centroids)
         optimizer.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), args.grad_clip)

@@ -13,6 +13,10 @@ Structure and sizes follow the paper's appendix and SlotFormer's SAVi, on which 
     slots_t -> spatial broadcast decoder, shared over slots -> RGB + mask per slot -> image
 
 Images are (B, 3, H, W) floats in [-1, 1].
+
+Options beyond the paper, all off by default (what they bought on a CPU is in benchmarks/RESULTS_cpu_recipe.md):
+the conditional variant of SAVi (first slots made from the objects' first-frame positions), a position read-out
+loss, a saturation-weighted reconstruction loss and a decoder that draws at a lower resolution.
 """
 
 import math
@@ -61,6 +65,16 @@ class SAViConfig:
     decoder_resolution: int | None = None
     # Frames per training clip (the predictor's LSTM state is reset at each clip start).
     clip_len: int = 6
+    # SAVi's conditional variant: the first this many slots of a video are made from the objects' (y, x) image
+    # positions in its first frame, the others stay learned. 0 (the paper's setting) learns all initial slots.
+    # Without it SAVi did not bind 1%-of-the-frame blocks in a CPU budget (benchmarks/RESULTS_cpu_recipe.md).
+    num_conditioned_slots: int = 0
+    # Not in the paper, off by default. Weight of a loss asking a linear read-out of each conditioned slot for its
+    # object's position in every frame, so that a slot learns to keep its object, not only to start on it.
+    position_loss_weight: float = 0.0
+    # Not in the paper, off by default. Per-pixel weight 1 + w * saturation of the target (max - min of RGB in
+    # [0, 1]), normalised to mean 1 per frame: the coloured blocks count w/2 times more than the grey board.
+    saturation_loss_weight: float = 0.0
 
     def __post_init__(self):
         for name in ("num_slots", "slot_dim", "image_size", "num_iterations", "predictor_num_layers", "clip_len"):
@@ -95,6 +109,17 @@ class SAViConfig:
                 f"the grid until it is {self.resolved_decoder_resolution} px), got "
                 f"{self.resolved_decoder_resolution} / {self.resolved_broadcast_size}"
             )
+        if not 0 <= self.num_conditioned_slots <= self.num_slots:
+            raise ValueError(
+                f"SAViConfig.num_conditioned_slots must be between 0 and num_slots={self.num_slots}, "
+                f"got {self.num_conditioned_slots}"
+            )
+        if self.position_loss_weight and not self.num_conditioned_slots:
+            raise ValueError(
+                "SAViConfig.position_loss_weight needs num_conditioned_slots > 0 (it reads the conditioned slots)"
+            )
+        if self.position_loss_weight < 0 or self.saturation_loss_weight < 0:
+            raise ValueError("SAViConfig.position_loss_weight and saturation_loss_weight must be >= 0")
         if self.slot_dim % self.predictor_num_heads != 0:
             raise ValueError(
                 f"SAViConfig.slot_dim={self.slot_dim} must be divisible by "
@@ -313,18 +338,33 @@ class SpatialBroadcastDecoder(nn.Module):
         return decoded
 
 
+def saturation(images: Tensor) -> Tensor:
+    """(..., 3, H, W) in [-1, 1] -> (..., 1, H, W): max - min over RGB in [0, 1], ~0 for grey, ~0.45 for a block."""
+    rgb = (images + 1) / 2
+    return rgb.amax(dim=-3, keepdim=True) - rgb.amin(dim=-3, keepdim=True)
+
+
 class SAVi(nn.Module):
     """The slot encoder and its decoder. See the module docstring for the data flow."""
 
     def __init__(self, config: SAViConfig):
         super().__init__()
         self.config = config
-        self.initial_latents = nn.Parameter(torch.randn(1, config.num_slots, config.slot_dim))
+        num_learned = config.num_slots - config.num_conditioned_slots
+        self.initial_latents = nn.Parameter(torch.randn(1, num_learned, config.slot_dim))
         self.initial_mlp = nn.Sequential(
             nn.Linear(config.slot_dim, config.init_mlp_dim),
             nn.ReLU(),
             nn.Linear(config.init_mlp_dim, config.slot_dim),
         )
+        if config.num_conditioned_slots:
+            self.position_encoder = nn.Sequential(
+                nn.Linear(2, config.init_mlp_dim),
+                nn.ReLU(),
+                nn.Linear(config.init_mlp_dim, config.slot_dim),
+            )
+        if config.position_loss_weight:
+            self.position_readout = nn.Linear(config.slot_dim, 2)
         self.encoder = SAViEncoder(config)
         self.slot_attention = SlotAttention(
             config.encoder_mlp_dim, config.slot_dim, config.slot_mlp_dim, config.num_iterations
@@ -332,9 +372,16 @@ class SAVi(nn.Module):
         self.predictor = SlotPredictor(config)
         self.decoder = SpatialBroadcastDecoder(config)
 
-    def initial_state(self, batch_size: int) -> SAViState:
-        """The state before a video's first frame: learned initial slots, zeroed LSTM."""
+    def initial_state(self, batch_size: int, positions: Tensor | None = None) -> SAViState:
+        """The state before a video's first frame: initial slots, zeroed LSTM.
+
+        A conditioned SAVi needs `positions` (B, num_conditioned_slots, 2), the objects' (y, x) in [0, 1] in the
+        first frame: its first slots are made from them, the rest are learned.
+        """
         slots = self.initial_mlp(self.initial_latents).expand(batch_size, -1, -1)
+        if self.config.num_conditioned_slots:
+            self._check_positions(positions, batch_size, "positions", (self.config.num_conditioned_slots, 2))
+            slots = torch.cat([self.position_encoder(positions), slots], dim=1)
         lstm_hidden = lstm_cell = None
         if self.config.predictor_lstm:
             lstm_hidden = slots.new_zeros(batch_size * self.config.num_slots, self.config.predictor_lstm_dim)
@@ -354,9 +401,12 @@ class SAVi(nn.Module):
         slots, attention = self.slot_attention(self.encoder(frame), slots)
         return slots, attention, SAViState(slots, lstm_hidden, lstm_cell, is_first=False)
 
-    def encode(self, video: Tensor) -> Tensor:
-        """Video (B, T, 3, H, W) -> slots (B, T, K, D), frame after frame from a fresh state."""
-        slots, _ = self._encode_with_attention(video)
+    def encode(self, video: Tensor, positions: Tensor | None = None) -> Tensor:
+        """Video (B, T, 3, H, W) -> slots (B, T, K, D), frame after frame from a fresh state.
+
+        `positions` (B, num_conditioned_slots, 2): a conditioned SAVi's first-frame object positions.
+        """
+        slots, _ = self._encode_with_attention(video, positions)
         return slots
 
     def decode(self, slots: Tensor) -> tuple[Tensor, Tensor]:
@@ -372,22 +422,55 @@ class SAVi(nn.Module):
         reconstruction = (rgb * masks).sum(dim=-4)
         return reconstruction, masks
 
-    def forward(self, video: Tensor) -> dict[str, Tensor]:
-        """Video (B, T, 3, H, W) in [-1, 1] -> slots, attention, reconstruction, masks and the MSE loss."""
-        slots, attention = self._encode_with_attention(video)
-        reconstruction, masks = self.decode(slots)
-        loss = F.mse_loss(reconstruction, video)
-        return {"slots": slots, "attention": attention, "recon": reconstruction, "masks": masks, "loss": loss}
+    def forward(self, video: Tensor, positions: Tensor | None = None) -> dict[str, Tensor]:
+        """Video (B, T, 3, H, W) in [-1, 1] -> slots, attention, reconstruction, masks and the losses.
 
-    def _encode_with_attention(self, video: Tensor) -> tuple[Tensor, Tensor]:
+        `positions` (B, T, num_conditioned_slots, 2): the objects' (y, x) in every frame; a conditioned SAVi
+        starts from frame 0's, the position loss (if weighted) reads all. "frame_loss" (B, T) is the training loss
+        of each frame (reconstruction, saturation-weighted if set, plus the weighted position error), "loss" its mean.
+        """
+        config = self.config
+        if config.num_conditioned_slots:
+            self._check_positions(positions, video.shape[0], "positions", (video.shape[1], config.num_conditioned_slots, 2))
+        slots, attention = self._encode_with_attention(video, None if positions is None else positions[:, 0])
+        reconstruction, masks = self.decode(slots)
+        squared_error = (reconstruction - video).pow(2)
+        if config.saturation_loss_weight:
+            weight = 1 + config.saturation_loss_weight * saturation(video)
+            squared_error = squared_error * (weight / weight.mean(dim=(-2, -1), keepdim=True))
+        recon_error = squared_error.mean(dim=(2, 3, 4))
+        frame_loss = recon_error
+        out = {"slots": slots, "attention": attention, "recon": reconstruction, "masks": masks, "recon_error": recon_error}
+        if config.position_loss_weight:
+            read_out = self.position_readout(slots[:, :, : config.num_conditioned_slots])
+            out["position_error"] = (read_out - positions).pow(2).mean(dim=(2, 3))
+            frame_loss = frame_loss + config.position_loss_weight * out["position_error"]
+        out["frame_loss"] = frame_loss
+        out["loss"] = frame_loss.mean()
+        return out
+
+    def _encode_with_attention(self, video: Tensor, positions: Tensor | None) -> tuple[Tensor, Tensor]:
         self._check_images(video, "video", expected_ndim=5)
-        state = self.initial_state(video.shape[0])
+        state = self.initial_state(video.shape[0], positions)
         all_slots, all_attention = [], []
         for t in range(video.shape[1]):
             slots, attention, state = self.step(video[:, t], state)
             all_slots.append(slots)
             all_attention.append(attention)
         return torch.stack(all_slots, dim=1), torch.stack(all_attention, dim=1)
+
+    def _check_positions(self, positions: Tensor | None, batch_size: int, name: str, shape: tuple[int, ...]):
+        if positions is None:
+            raise ValueError(
+                f"This SAVi is conditioned (num_conditioned_slots={self.config.num_conditioned_slots}): its first "
+                f"slots are made from the objects' positions, so {name} of shape (B, {', '.join(map(str, shape))}) "
+                f"is required"
+            )
+        if tuple(positions.shape) != (batch_size, *shape):
+            raise ValueError(
+                f"SAVi expects {name} of shape (B={batch_size}, {', '.join(map(str, shape))}) as (y, x) in [0, 1], "
+                f"got {tuple(positions.shape)}"
+            )
 
     def _check_images(self, images: Tensor, name: str, expected_ndim: int):
         layout = "(B, 3, H, W)" if expected_ndim == 4 else "(B, T, 3, H, W)"

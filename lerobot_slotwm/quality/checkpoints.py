@@ -6,6 +6,10 @@ the frozen text encoder named in the checkpoint's config (or a local copy of it,
 
 from pathlib import Path
 
+import numpy as np
+import torch
+from torch import Tensor
+
 from lerobot_slotwm.configuration_slotwm import SlotWMConfig
 from lerobot_slotwm.modeling_slotwm import STAGE_MODULES, module_state, read_checkpoint
 from lerobot_slotwm.nn.lslotformer import LSlotFormer
@@ -32,6 +36,14 @@ def load_savi_from(config: SlotWMConfig, state: dict, device: str) -> SAVi:
     savi = SAVi(config.savi)
     savi.load_state_dict(module_state(state, "savi"))
     return savi.to(device).eval()
+
+
+def conditioning(savi: SAVi, first_block_positions: np.ndarray, device: str) -> Tensor | None:
+    """What `savi.initial_state` starts from for one episode: its first frame's block positions (1, n, 2) if this
+    SAVi is conditioned, else None."""
+    if not savi.config.num_conditioned_slots:
+        return None
+    return torch.from_numpy(np.asarray(first_block_positions, dtype=np.float32))[None].to(device)
 
 
 def load_world_model_from(

@@ -29,7 +29,12 @@ from tqdm import tqdm
 from lerobot_slotwm.nn.lslotformer import LSlotFormer
 from lerobot_slotwm.nn.savi import SAVi
 from lerobot_slotwm.nn.text_encoder import FrozenTextEncoder
-from lerobot_slotwm.quality.checkpoints import load_savi_from, load_world_model_from, read_stage_checkpoint
+from lerobot_slotwm.quality.checkpoints import (
+    conditioning,
+    load_savi_from,
+    load_world_model_from,
+    read_stage_checkpoint,
+)
 from lerobot_slotwm.quality.episodes import DEFAULT_HELD_OUT_SEED, HeldOutEpisode, render_episodes
 from lerobot_slotwm.quality.metrics import psnr, ssim
 from lerobot_slotwm.quality.outputs import write_json
@@ -138,7 +143,8 @@ def imagine(
     device: str,
 ) -> Rollout:
     frames = torch.from_numpy(episode.frames).permute(0, 3, 1, 2).float() / 255  # (N, 3, H, W)
-    slots = savi.encode((frames * 2 - 1)[None].to(device))[0]
+    positions = conditioning(savi, episode.first_block_positions, device)
+    slots = savi.encode((frames * 2 - 1)[None].to(device), positions)[0]
     past = slots[start_frame : start_frame + history]
     future = slots[start_frame + history :]
     predicted = world_model.rollout(past[None], encoder.encode([episode.instruction]), steps)[0]

@@ -21,7 +21,7 @@ from torch import Tensor
 from tqdm import tqdm
 
 from lerobot_slotwm.nn.savi import SAVi
-from lerobot_slotwm.quality.checkpoints import load_savi_from, read_stage_checkpoint
+from lerobot_slotwm.quality.checkpoints import conditioning, load_savi_from, read_stage_checkpoint
 from lerobot_slotwm.quality.episodes import DEFAULT_HELD_OUT_SEED, HeldOutEpisode, render_episodes
 from lerobot_slotwm.quality.metrics import fg_ari, mean_best_overlap, psnr, ssim
 from lerobot_slotwm.quality.outputs import write_json
@@ -53,7 +53,7 @@ def savi_report(
     scenes = render_episodes(task, blocks, config.savi.image_size, seeds, num_frames)
     per_episode = []
     for episode in tqdm(scenes, total=episodes, desc="savi quality", unit="episode"):
-        reconstruction, masks = run_savi(savi, episode.frames, device)
+        reconstruction, masks = run_savi(savi, episode.frames, episode.first_block_positions, device)
         per_episode.append(score_episode(episode, reconstruction, masks))
         if len(per_episode) == 1:
             write_pictures(out_dir, episode, reconstruction, masks, picture_rows)
@@ -76,9 +76,11 @@ def savi_report(
 
 
 @torch.no_grad()
-def run_savi(savi: SAVi, frames: np.ndarray, device: str) -> tuple[Tensor, Tensor]:
-    """uint8 frames (T, H, W, 3) -> reconstructions (T, 3, H, W) in [0, 1] and slot masks (T, K, H, W), on the CPU."""
-    state = savi.initial_state(1)
+def run_savi(savi: SAVi, frames: np.ndarray, first_block_positions: np.ndarray, device: str) -> tuple[Tensor, Tensor]:
+    """uint8 frames (T, H, W, 3) -> reconstructions (T, 3, H, W) in [0, 1] and slot masks (T, K, H, W), on the CPU.
+
+    A conditioned SAVi starts from `first_block_positions` (num_blocks, 2); an unconditional one ignores them."""
+    state = savi.initial_state(1, conditioning(savi, first_block_positions, device))
     reconstructions, masks = [], []
     for frame in frames:
         image = torch.from_numpy(frame).to(device).permute(2, 0, 1).float() / 255 * 2 - 1
