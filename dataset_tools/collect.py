@@ -3,7 +3,7 @@
 Attempt number i runs with seed `--seed + i`, in one of `--workers` simulator processes; attempts come
 back in order, so the dataset does not depend on the number of workers (up to float rounding). Every frame carries its
 episode's seed (`episode_seed`): `rollout.run_oracle_episode(env, ScriptedOracle(env), seed)` replays it. Every
-frame also carries where each block is in the image (`observation.block_positions`), for a conditioned SAVi.
+frame also carries where each block and the pusher are in the image (`observation.object_locations`), for a conditioned SAVi.
 Runs with different `--seed` values share episodes unless the seeds are further apart than the number
 of attempts.
 """
@@ -70,7 +70,7 @@ def collect(
     from lerobot_slotwm.sim.blocks import BLOCK_SETS
 
     features = language_table_features(
-        *image_size, use_videos=use_videos, with_episode_seed=True, num_blocks=len(BLOCK_SETS[blocks])
+        *image_size, use_videos=use_videos, with_episode_seed=True, num_objects=len(BLOCK_SETS[blocks]) + 1
     )
     max_attempts = ATTEMPTS_PER_EPISODE * episodes
     with ResumableDatasetWriter({"train": target}, features, use_videos, settings, resume, checkpoint_every) as writer:

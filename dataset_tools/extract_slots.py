@@ -2,7 +2,7 @@
 
 SAVi runs recurrently over each WHOLE episode, frame after frame, as it does at inference; the world-model and
 action-decoder stages then train on these slots. The output holds `observation.slots` (K x D float32),
-`observation.state`, `action`, the task and, if the source has them, `episode_seed` and `observation.block_positions`
+`observation.state`, `action`, the task and, if the source has them, `episode_seed` and `observation.object_locations`
 (a conditioned SAVi starts each episode from its first frame's), but no images: LeRobot applies
 one window of delta indices to every observation key, so images left in would be decoded for nothing at every
 training sample. The source dataset is only read.
@@ -14,11 +14,11 @@ import numpy as np
 from tqdm import tqdm
 
 from .arguments import add_output_arguments, output_target
-from .features import ACTION_KEY, BLOCK_POSITIONS_KEY, EPISODE_SEED_KEY, FPS, IMAGE_KEY, STATE_KEY
+from .features import ACTION_KEY, OBJECT_LOCATIONS_KEY, EPISODE_SEED_KEY, FPS, IMAGE_KEY, STATE_KEY
 from .writer import OutputTarget, ResumableDatasetWriter
 
 SLOTS_KEY = "observation.slots"
-CARRIED_KEYS = (STATE_KEY, ACTION_KEY, EPISODE_SEED_KEY, BLOCK_POSITIONS_KEY)
+CARRIED_KEYS = (STATE_KEY, ACTION_KEY, EPISODE_SEED_KEY, OBJECT_LOCATIONS_KEY)
 
 
 def slots_features(source_features: dict, num_slots: int, slot_dim: int) -> dict:
@@ -60,16 +60,16 @@ def extract_slots(
         )
     if source.meta.fps != FPS:
         raise ValueError(f"{source.root}: fps is {source.meta.fps}, Language-Table datasets are {FPS} fps")
-    if savi.config.num_conditioned_slots and BLOCK_POSITIONS_KEY not in source.meta.features:
+    if savi.config.num_conditioned_slots and OBJECT_LOCATIONS_KEY not in source.meta.features:
         raise ValueError(
-            f"{source.root}: the SAVi of {savi_checkpoint} starts from the blocks' positions, but the dataset has no "
-            f"{BLOCK_POSITIONS_KEY!r}; only `slotwm-data collect` records it"
+            f"{source.root}: the SAVi of {savi_checkpoint} starts from the objects' image positions, but the dataset has no "
+            f"{OBJECT_LOCATIONS_KEY!r}; only `slotwm-data collect` records it"
         )
     if savi.config.num_conditioned_slots:
-        num_blocks = source.meta.features[BLOCK_POSITIONS_KEY]["shape"][0]
-        if num_blocks != savi.config.num_conditioned_slots:
+        num_objects = source.meta.features[OBJECT_LOCATIONS_KEY]["shape"][0]
+        if num_objects != savi.config.num_conditioned_slots:
             raise ValueError(
-                f"{source.root}: {BLOCK_POSITIONS_KEY!r} has {num_blocks} blocks, but the SAVi of {savi_checkpoint} "
+                f"{source.root}: {OBJECT_LOCATIONS_KEY!r} has {num_objects} objects, but the SAVi of {savi_checkpoint} "
                 f"conditions {savi.config.num_conditioned_slots} slots on them"
             )
     features = slots_features(source.meta.features, savi.config.num_slots, savi.config.slot_dim)
@@ -88,7 +88,7 @@ def extract_slots(
                 ]
                 first_positions = None
                 if savi.config.num_conditioned_slots:
-                    first_positions = torch.stack([ep[0][BLOCK_POSITIONS_KEY] for ep in samples])
+                    first_positions = torch.stack([ep[0][OBJECT_LOCATIONS_KEY] for ep in samples])
                 videos = [[s[image_key] for s in ep] for ep in samples]
                 slots = _encode_episodes(savi, videos, first_positions, device, torch)
                 for episode_samples, episode_slots in zip(samples, slots, strict=True):
@@ -100,7 +100,7 @@ def extract_slots(
 
 def _encode_episodes(savi, episodes: list[list], first_positions, device: str, torch) -> list[np.ndarray]:
     """Run SAVi over several whole episodes at once, frame by frame; shorter episodes are padded with their last
-    frame (those slots are dropped). `first_positions` (E, n, 2): a conditioned SAVi's first-frame block positions.
+    frame (those slots are dropped). `first_positions` (E, n, 2): a conditioned SAVi's first-frame object positions.
     Returns one (T_e, K, D) float32 array per episode."""
     lengths = [len(frames) for frames in episodes]
     padded = torch.stack([torch.stack(frames + [frames[-1]] * (max(lengths) - len(frames))) for frames in episodes])

@@ -13,19 +13,20 @@ ACTION_KEY = "action"
 # A per-frame column rather than a side file: LeRobot's own tools (split, merge, delete episodes) carry
 # per-frame columns along, so an episode's seed stays attached to it whatever is done to the dataset.
 EPISODE_SEED_KEY = "episode_seed"
-# Where each block is in the camera image, (row, column) in [0, 1], per frame: only our simulator knows it (Google's
+# Where each block, then the pusher's tip, is in the camera image, (row, column) in [0, 1], per frame: only our
+# simulator knows it (Google's
 # recordings do not have it). A conditioned SAVi starts its slots from it; LeRobot's policies ignore it.
-BLOCK_POSITIONS_KEY = "observation.block_positions"
+OBJECT_LOCATIONS_KEY = "observation.object_locations"
 
 STATE_NAMES = ["effector_x", "effector_y", "effector_target_x", "effector_target_y"]
 ACTION_NAMES = ["delta_x", "delta_y"]
 
 
 def language_table_features(
-    image_height: int, image_width: int, use_videos: bool, with_episode_seed: bool = False, num_blocks: int = 0
+    image_height: int, image_width: int, use_videos: bool, with_episode_seed: bool = False, num_objects: int = 0
 ) -> dict:
     """Features dict for `LeRobotDataset.create`: camera image, 4-d state, 2-d delta action (and, from the
-    simulator, the episode seed and the `num_blocks` block positions)."""
+    simulator, the episode seed and the image positions of `num_objects` objects: the blocks and the pusher)."""
     features = {
         IMAGE_KEY: {
             "dtype": "video" if use_videos else "image",
@@ -37,6 +38,6 @@ def language_table_features(
     }
     if with_episode_seed:
         features[EPISODE_SEED_KEY] = {"dtype": "int64", "shape": (1,), "names": None}
-    if num_blocks:
-        features[BLOCK_POSITIONS_KEY] = {"dtype": "float32", "shape": (num_blocks, 2), "names": ["block", "row_column"]}
+    if num_objects:
+        features[OBJECT_LOCATIONS_KEY] = {"dtype": "float32", "shape": (num_objects, 2), "names": ["object", "row_column"]}
     return features

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .features import ACTION_KEY, BLOCK_POSITIONS_KEY, EPISODE_SEED_KEY, IMAGE_KEY, STATE_KEY
+from .features import ACTION_KEY, OBJECT_LOCATIONS_KEY, EPISODE_SEED_KEY, IMAGE_KEY, STATE_KEY
 
 
 @dataclass
@@ -20,7 +20,7 @@ class OracleEpisode:
     images: np.ndarray  # (T, H, W, 3) uint8
     states: np.ndarray  # (T, 4) float32: effector xy, effector target xy
     actions: np.ndarray  # (T, 2) float32
-    block_positions: np.ndarray  # (T, num_blocks, 2) float32: (row, column) in [0, 1] of the image
+    object_locations: np.ndarray  # (T, num_blocks + 1, 2) float32: blocks then pusher, (row, column) in [0, 1]
 
     def frames(self) -> list[dict]:
         seed = np.array([self.seed], dtype=np.int64)
@@ -29,7 +29,7 @@ class OracleEpisode:
                 IMAGE_KEY: self.images[t],
                 STATE_KEY: self.states[t],
                 ACTION_KEY: self.actions[t],
-                BLOCK_POSITIONS_KEY: self.block_positions[t],
+                OBJECT_LOCATIONS_KEY: self.object_locations[t],
                 EPISODE_SEED_KEY: seed,
                 "task": self.instruction,
             }
@@ -42,14 +42,14 @@ def run_oracle_episode(env, oracle, seed: int) -> OracleEpisode:
     observation, info = env.reset(seed=seed)
     oracle.reset()
     instruction = env.task_description
-    images, states, actions, block_positions = [], [], [], []
+    images, states, actions, object_locations = [], [], [], []
     terminated = truncated = False
     while not (terminated or truncated):
         action = np.asarray(oracle.act(), dtype=np.float32)
         images.append(np.array(observation["rgb"], dtype=np.uint8))
         states.append(np.concatenate([observation["effector_translation"], observation["effector_target_translation"]]))
         actions.append(action)
-        block_positions.append(observation["block_positions"])
+        object_locations.append(observation["object_locations"])
         observation, _, terminated, truncated, info = env.step(action)
     return OracleEpisode(
         seed=seed,
@@ -58,7 +58,7 @@ def run_oracle_episode(env, oracle, seed: int) -> OracleEpisode:
         images=np.stack(images),
         states=np.stack(states).astype(np.float32),
         actions=np.stack(actions),
-        block_positions=np.stack(block_positions).astype(np.float32),
+        object_locations=np.stack(object_locations).astype(np.float32),
     )
 
 

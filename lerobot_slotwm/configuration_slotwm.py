@@ -49,8 +49,8 @@ class SlotWMConfig(PreTrainedConfig):
             action_decoder; ignored when the policy is loaded with `from_pretrained` (the weights come from there).
         image_key: the camera feature SAVi reads (dataset and env).
         slots_key: the per-frame slots feature of a slots dataset (K x D float32).
-        block_positions_key: the per-frame block positions ((row, column) in [0, 1] of the image, one row per
-            block) that a conditioned SAVi (`--policy.savi.num_conditioned_slots`) starts from: `slotwm-data collect`
+        object_locations_key: the per-frame image positions of the blocks and the pusher ((row, column) in [0, 1],
+            one row per object) that a conditioned SAVi (`--policy.savi.num_conditioned_slots`) starts from: `slotwm-data collect`
             records them and our env returns them; Google's recordings do not have them.
         text_encoder: Hugging Face sentence encoder by name or local folder (frozen; not stored in checkpoints).
         savi, world_model, action_decoder: the three models' sizes and variants.
@@ -62,7 +62,7 @@ class SlotWMConfig(PreTrainedConfig):
     init_from: str | None = None
     image_key: str = "observation.images.rgb"
     slots_key: str = "observation.slots"
-    block_positions_key: str = "observation.block_positions"
+    object_locations_key: str = "observation.object_locations"
     text_encoder: str = DEFAULT_TEXT_ENCODER
 
     savi: SAViConfig = field(default_factory=SAViConfig)
@@ -183,17 +183,17 @@ class SlotWMConfig(PreTrainedConfig):
             }
         num_conditioned = self.savi.num_conditioned_slots
         if num_conditioned:
-            positions = features.get(self.block_positions_key)
+            positions = features.get(self.object_locations_key)
             if positions is None:
                 raise ValueError(
-                    f"--policy.savi.num_conditioned_slots={num_conditioned} starts SAVi from the blocks' positions, "
-                    f"but the dataset has no {self.block_positions_key!r} (only `slotwm-data collect` records it); "
+                    f"--policy.savi.num_conditioned_slots={num_conditioned} starts SAVi from the objects' image positions, "
+                    f"but the dataset has no {self.object_locations_key!r} (only `slotwm-data collect` records it); "
                     f"use --policy.savi.num_conditioned_slots=0 for datasets without it"
                 )
             if tuple(positions.shape) != (num_conditioned, 2):
                 raise ValueError(
-                    f"The dataset's {self.block_positions_key!r} is {tuple(positions.shape)} (blocks, 2), but "
-                    f"--policy.savi.num_conditioned_slots={num_conditioned}: set it to the number of blocks"
+                    f"The dataset's {self.object_locations_key!r} is {tuple(positions.shape)} (objects, 2), but "
+                    f"--policy.savi.num_conditioned_slots={num_conditioned}: set it to the number of objects (blocks + 1 for the pusher)"
                 )
         if self.output_features and "action" not in self.output_features:
             raise ValueError(f"The dataset has no 'action' feature (outputs: {sorted(self.output_features)})")

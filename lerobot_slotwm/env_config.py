@@ -4,8 +4,8 @@
         --env.success_threshold=0.075 --eval.n_episodes=200 --eval.batch_size=8
 
 LeRobot sees the env through `pixels={"rgb": HWC uint8}` and `agent_pos` (effector xy + effector target xy), which
-its `preprocess_observation` turns into `observation.images.rgb` and `observation.state`, and `block_positions`
-(where each block is in the image), which it passes on as `observation.block_positions` (a conditioned SAVi starts
+its `preprocess_observation` turns into `observation.images.rgb` and `observation.state`, and `object_locations`
+(where each block and the pusher are in the image), which it passes on as `observation.object_locations` (a conditioned SAVi starts
 from the first frame's; LeRobot's own policies ignore it unless trained on it). The simulator's other keys
 (the SPEC's `rgb`, `instruction`, ...) are filtered out here: LeRobot would otherwise pass them on to the policy as
 float tensors. The instruction reaches the policy as the `task` string (lerobot-eval reads `task_description`).
@@ -26,7 +26,7 @@ from lerobot_slotwm.sim.blocks import BLOCK_SETS
 from lerobot_slotwm.sim.env import LanguageTableEnv
 from lerobot_slotwm.sim.tasks import FAMILIES
 
-LEROBOT_OBSERVATION_KEYS = ("pixels", "agent_pos", "block_positions")
+LEROBOT_OBSERVATION_KEYS = ("pixels", "agent_pos", "object_locations")
 
 
 def make_language_table_env(**gym_kwargs) -> gym.Env:
@@ -63,7 +63,7 @@ class LanguageTableEnvConfig(EnvConfig):
             ACTION: ACTION,
             "agent_pos": OBS_STATE,
             "pixels/rgb": f"{OBS_IMAGES}.rgb",
-            "block_positions": f"{OBS_STR}.block_positions",
+            "object_locations": f"{OBS_STR}.object_locations",
         }
     )
 
@@ -75,7 +75,7 @@ class LanguageTableEnvConfig(EnvConfig):
         if self.fps != 10:
             raise ValueError(f"--env.fps={self.fps}: the simulator is controlled at 10 Hz (24 physics sub-steps per step)")
         self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(4,))
-        self.features["block_positions"] = PolicyFeature(type=FeatureType.STATE, shape=(len(BLOCK_SETS[self.blocks]), 2))
+        self.features["object_locations"] = PolicyFeature(type=FeatureType.STATE, shape=(len(BLOCK_SETS[self.blocks]) + 1, 2))
         self.features["pixels/rgb"] = PolicyFeature(
             type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
         )

@@ -134,7 +134,7 @@ class SlotWMPolicy(PreTrainedPolicy):
 
     def _savi_loss(self, batch):
         video = batch[self.config.image_key] * 2 - 1  # (B, clip_len, 3, H, W)
-        positions = batch[self.config.block_positions_key] if self.config.savi.num_conditioned_slots else None
+        positions = batch[self.config.object_locations_key] if self.config.savi.num_conditioned_slots else None
         out = self.savi(video, positions)
         is_pad = batch.get(f"{self.config.image_key}_is_pad")
         loss = _masked_mean(out["frame_loss"], is_pad)
@@ -184,7 +184,7 @@ class SlotWMPolicy(PreTrainedPolicy):
                 f"(--env.observation_height={size} --env.observation_width={size})"
             )
         if self._savi_state is None:
-            self._savi_state = self.savi.initial_state(frame.shape[0], self._first_block_positions(batch))
+            self._savi_state = self.savi.initial_state(frame.shape[0], self._first_object_locations(batch))
         slots, _, self._savi_state = self.savi.step(frame * 2 - 1, self._savi_state)
         history_len = self.config.world_model.history
         if not self._slot_history:
@@ -196,13 +196,13 @@ class SlotWMPolicy(PreTrainedPolicy):
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         return self.predict_action_chunk(batch)[:, 0]
 
-    def _first_block_positions(self, batch: dict[str, Tensor]) -> Tensor | None:
+    def _first_object_locations(self, batch: dict[str, Tensor]) -> Tensor | None:
         if not self.config.savi.num_conditioned_slots:
             return None
-        key = self.config.block_positions_key
+        key = self.config.object_locations_key
         if key not in batch:
             raise ValueError(
-                f"This policy's SAVi starts from the blocks' positions in the first frame, but the observation has no "
+                f"This policy's SAVi starts from the objects' image positions in the first frame, but the observation has no "
                 f"{key!r} (it has {sorted(batch)}); evaluate it in an env that returns them (--env.type=language_table)"
             )
         return batch[key]

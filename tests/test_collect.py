@@ -50,9 +50,9 @@ def test_collected_episodes_load_with_lerobot_and_carry_their_seed(oracle_datase
     item = dataset[0]
     assert item["observation.images.rgb"].shape == (2, 3, *SIZE)
     assert item["observation.state"].shape == (4,) and item["action"].shape == (2, 2)
-    assert dataset.meta.features["observation.block_positions"]["shape"] == (4, 2)
-    positions = np.concatenate([episode_column(dataset, e, "observation.block_positions") for e in range(3)])
-    assert positions.shape == (dataset.meta.total_frames, 4, 2) and item["observation.block_positions"].shape == (4, 2)
+    assert dataset.meta.features["observation.object_locations"]["shape"] == (5, 2)
+    positions = np.concatenate([episode_column(dataset, e, "observation.object_locations") for e in range(3)])
+    assert positions.shape == (dataset.meta.total_frames, 5, 2) and item["observation.object_locations"].shape == (5, 2)
     assert item["task"] and item["task"] == dataset[1]["task"]
     actions = np.concatenate([episode_column(dataset, e, "action") for e in range(3)])
     assert np.abs(actions).max() <= 0.1 and np.abs(actions).max() > 0.005  # the oracle moves, within bounds
@@ -76,7 +76,7 @@ def test_an_episode_replays_from_its_recorded_seed(oracle_dataset):
     np.testing.assert_array_equal(replay.states[0], recorded_states[0])  # the seed gives the same layout
     assert_same_rollout(replay.actions, recorded_actions)
     assert_same_rollout(replay.states, recorded_states)
-    assert_same_rollout(replay.block_positions, episode_column(dataset, episode_index, "observation.block_positions"))
+    assert_same_rollout(replay.object_locations, episode_column(dataset, episode_index, "observation.object_locations"))
 
 
 def test_worker_processes_give_the_same_episodes(tmp_path, oracle_dataset):

@@ -12,8 +12,8 @@ import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 SIZE = 32
-# configs/cpu/ conditions 4 slots on the 4 blocks: one more for the rest of the scene.
-NUM_SLOTS = 5
+# configs/cpu/ conditions 5 slots on the 4 blocks and the pusher: one more for the rest of the scene.
+NUM_SLOTS = 6
 BIN = Path(sys.executable).parent
 TINY_SAVI = [
     f"--policy.savi.image_size={SIZE}", f"--policy.savi.num_slots={NUM_SLOTS}", "--policy.savi.slot_dim=16",

@@ -23,13 +23,13 @@ def savi_batch(batch_size=2):
     return {"observation.images.rgb": video, "task": INSTRUCTIONS[:batch_size]}
 
 
-def with_block_positions(batch):
+def with_object_locations(batch):
     """`savi_batch` plus the square's centre in every frame as the one block's (row, column) in [0, 1]."""
     batch_size = batch["observation.images.rgb"].shape[0]
     rows = torch.tensor([3 + 2 * sample + 2.5 for sample in range(batch_size)])[:, None].expand(-1, 3)
     columns = torch.tensor([4 + frame + 2.5 for frame in range(3)])[None].expand(batch_size, -1)
     positions = torch.stack([rows, columns], dim=-1)[:, :, None] / SIZE  # (B, clip, 1 block, 2)
-    return {**batch, "observation.block_positions": positions}
+    return {**batch, "observation.object_locations": positions}
 
 
 def slots_batch(frames, batch_size=2):
@@ -177,7 +177,7 @@ def conditioned_policies(tmp_path_factory, tiny_t5):
     root = tmp_path_factory.mktemp("conditioned")
     savi_config = tiny_savi(num_conditioned_slots=1, position_loss_weight=1.0)
     savi = SlotWMPolicy(make_config("savi", tiny_t5, savi=savi_config))
-    losses = overfit(savi, with_block_positions(savi_batch()), steps=30)
+    losses = overfit(savi, with_object_locations(savi_batch()), steps=30)
     savi.save_pretrained(root / "savi")
     world_model = SlotWMPolicy(make_config("world_model", tiny_t5, init_from=root / "savi", savi=savi_config))
     world_model.save_pretrained(root / "world_model")
@@ -185,24 +185,24 @@ def conditioned_policies(tmp_path_factory, tiny_t5):
     return losses, savi, decoder.eval()
 
 
-def test_conditioned_savi_stage_trains_on_clips_with_block_positions(conditioned_policies):
+def test_conditioned_savi_stage_trains_on_clips_with_object_locations(conditioned_policies):
     losses, savi, _ = conditioned_policies
     assert losses[-1] < 0.7 * losses[0], losses
-    _, logs = savi.forward(with_block_positions(savi_batch()))
+    _, logs = savi.forward(with_object_locations(savi_batch()))
     assert set(logs) == {"recon_loss", "position_loss"}
 
 
-def test_conditioned_savi_on_a_dataset_without_block_positions_names_the_flag(tiny_t5):
+def test_conditioned_savi_on_a_dataset_without_object_locations_names_the_flag(tiny_t5):
     image = {"observation.images.rgb": PolicyFeature(type=FeatureType.VISUAL, shape=(3, SIZE, SIZE))}
     savi = tiny_savi(num_conditioned_slots=1)
-    with pytest.raises(ValueError, match=r"no 'observation.block_positions'.*--policy.savi.num_conditioned_slots=0"):
+    with pytest.raises(ValueError, match=r"no 'observation.object_locations'.*--policy.savi.num_conditioned_slots=0"):
         make_config("savi", tiny_t5, savi=savi, features=image).validate_features()
-    two_blocks = {**image, "observation.block_positions": PolicyFeature(type=FeatureType.STATE, shape=(2, 2))}
+    two_blocks = {**image, "observation.object_locations": PolicyFeature(type=FeatureType.STATE, shape=(2, 2))}
     with pytest.raises(ValueError, match=r"\(2, 2\).*--policy.savi.num_conditioned_slots=1: set it to the number"):
         make_config("savi", tiny_t5, savi=savi, features=two_blocks).validate_features()
 
 
-def test_conditioned_policy_starts_from_the_first_frames_block_positions(conditioned_policies):
+def test_conditioned_policy_starts_from_the_first_frames_object_locations(conditioned_policies):
     _, _, policy = conditioned_policies
     generator = torch.Generator().manual_seed(5)
     frames = [torch.rand(1, 3, SIZE, SIZE, generator=generator) for _ in range(2)]
@@ -211,7 +211,7 @@ def test_conditioned_policy_starts_from_the_first_frames_block_positions(conditi
     def act(first_positions, later_positions):
         policy.reset()
         return [
-            policy.select_action({"observation.images.rgb": frame, "observation.block_positions": positions,
+            policy.select_action({"observation.images.rgb": frame, "observation.object_locations": positions,
                                   "task": INSTRUCTIONS[:1]})  # fmt: skip
             for frame, positions in zip(frames, (first_positions, later_positions), strict=True)
         ]
@@ -220,7 +220,7 @@ def test_conditioned_policy_starts_from_the_first_frames_block_positions(conditi
     assert not torch.allclose(act(there, here)[0], first)
     assert torch.equal(act(here, there)[1], second)  # later frames' positions are not read
     policy.reset()
-    with pytest.raises(ValueError, match=r"no 'observation.block_positions'.*--env.type=language_table"):
+    with pytest.raises(ValueError, match=r"no 'observation.object_locations'.*--env.type=language_table"):
         policy.select_action({"observation.images.rgb": frames[0], "task": INSTRUCTIONS[:1]})
 
 

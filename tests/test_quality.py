@@ -130,7 +130,7 @@ def test_slots_that_are_exactly_the_objects_score_one():
     frames = np.zeros((2, *scene.shape, 3), dtype=np.uint8)
     episode = HeldOutEpisode(
         seed=0, instruction="", frames=frames, labels=labels, object_names=("a", "b"),
-        first_block_positions=np.zeros((2, 2), dtype=np.float32),
+        first_object_locations=np.zeros((2, 2), dtype=np.float32),
     )  # fmt: skip
     masks = torch.nn.functional.one_hot(torch.from_numpy(labels), 3).permute(0, 3, 1, 2).float()  # slot k = label k
     scores = score_episode(episode, torch.zeros(2, 3, *scene.shape), masks)
@@ -175,16 +175,17 @@ def test_savi_report_writes_scores_in_range_and_pictures(checkpoints, tmp_path):
     assert sorted(p.name for p in out.parent.iterdir()) == ["savi_quality"]  # no staging folder left behind
 
 
-def test_savi_report_runs_a_conditioned_savi_from_each_episodes_first_block_positions(tiny_t5, tmp_path):
-    # The report's default block set has 4 blocks: 4 slots start from their positions, 1 (arm, board) is learned.
+def test_savi_report_runs_a_conditioned_savi_from_each_episodes_first_object_locations(tiny_t5, tmp_path):
+    # The report's default block set has 4 blocks: 5 slots start from the blocks' and the pusher's locations, 1
+    # (board, floor) is learned.
     torch.manual_seed(0)
-    conditioned = tiny_config("savi", tiny_t5, savi=tiny_savi(num_slots=5, num_conditioned_slots=4))
+    conditioned = tiny_config("savi", tiny_t5, savi=tiny_savi(num_slots=6, num_conditioned_slots=5))
     SlotWMPolicy(conditioned).save_pretrained(tmp_path / "conditioned_savi")
     out = tmp_path / "savi_quality"
     argv = ["savi", "--checkpoint", str(tmp_path / "conditioned_savi"), "--out", str(out), "--episodes", "1"]
     assert main([*argv, "--frames", "2", "--device", "cpu"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["num_slots"] == 5 and -1 <= metrics["fg_ari"] <= 1 and 0 < metrics["psnr"] < 60
+    assert metrics["num_slots"] == 6 and -1 <= metrics["fg_ari"] <= 1 and 0 < metrics["psnr"] < 60
 
 
 @pytest.mark.parametrize("stage", ["world_model", "action_decoder"])

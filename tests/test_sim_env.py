@@ -197,7 +197,7 @@ def test_gymnasium_env_checker_passes():
     env.close()
 
 
-def test_block_positions_are_where_each_block_is_seen_at_any_render_size():
+def test_object_locations_are_where_each_block_and_the_pusher_are_seen_at_any_render_size():
     # The effector at (0.2, 0.25) hides no block: the camera looks from +x, and no block is behind the arm.
     turned = layout(
         red_moon=(0.4, 0.0, 0.7), blue_cube=(0.4, 0.12, -1.2), green_star=(0.25, -0.2, 2.0),
@@ -208,19 +208,26 @@ def test_block_positions_are_where_each_block_is_seen_at_any_render_size():
         env = LanguageTableEnv(render_height=height, render_width=width)
         observation, _ = env.reset(seed=0, options={"layout": turned})
         assert env.observation_space.contains(observation)
-        assert observation["block_positions"].shape == (4, 2) and observation["block_positions"].dtype == np.float32
+        seen = observation["object_locations"]
+        assert seen.shape == (5, 2) and seen.dtype == np.float32
         body_ids, names = env.segmentation()
         # The centroid of a block's pixels (pixel centres, scaled like the positions) is not exactly its centre's
         # projection: the camera sees the top face and the near sides of the 3.8 cm tall block, and its top face is
         # drawn up to 0.03 of the image height above the centre; the sides pull the centroid back. Within 0.02 of
         # the image (1.3 px at 64 px; 0.012 measured) it is the same block's position, and a swapped or wrongly
         # scaled coordinate is off by far more.
-        for name, position in zip(env.scene.block_names, observation["block_positions"], strict=True):
+        for name, position in zip(env.scene.block_names, seen[:4], strict=True):
             (body_id,) = [i for i, n in names.items() if n == name]
             rows, columns = np.nonzero(body_ids == body_id)
             centroid = ((rows + 0.5).mean() / height, (columns + 0.5).mean() / width)
             np.testing.assert_allclose(position, centroid, atol=0.02, err_msg=name)
-        positions.append(observation["block_positions"])
+        # The last row is the pusher's tip: the lowest end of the arm's pixels (the camera looks down at the board),
+        # in the arm's column range.
+        rows, columns = np.nonzero(np.isin(body_ids, [i for i, n in names.items() if n == "arm"]))
+        tip_row, tip_column = seen[4]
+        assert abs(tip_row - (rows.max() + 0.5) / height) < 0.05
+        assert columns.min() / width - 0.02 < tip_column < (columns.max() + 1) / width + 0.02
+        positions.append(seen)
         env.close()
     np.testing.assert_allclose(positions[0], positions[1], atol=1e-6)
 

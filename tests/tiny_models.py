@@ -83,7 +83,7 @@ def tiny_slotwm_config(stage, text_encoder, init_from=None, savi=None, features=
     inputs = features or ({"observation.images.rgb": image} if stage == "savi" else {"observation.slots": slots})
     if features is None and savi.num_conditioned_slots:
         positions = PolicyFeature(type=FeatureType.STATE, shape=(savi.num_conditioned_slots, 2))
-        inputs = {**inputs, "observation.block_positions": positions}
+        inputs = {**inputs, "observation.object_locations": positions}
     return SlotWMConfig(
         device="cpu",
         stage=stage,

@@ -38,12 +38,12 @@ def load_savi_from(config: SlotWMConfig, state: dict, device: str) -> SAVi:
     return savi.to(device).eval()
 
 
-def conditioning(savi: SAVi, first_block_positions: np.ndarray, device: str) -> Tensor | None:
-    """What `savi.initial_state` starts from for one episode: its first frame's block positions (1, n, 2) if this
+def conditioning(savi: SAVi, first_object_locations: np.ndarray, device: str) -> Tensor | None:
+    """What `savi.initial_state` starts from for one episode: its first frame's object positions (1, n, 2) if this
     SAVi is conditioned, else None."""
     if not savi.config.num_conditioned_slots:
         return None
-    return torch.from_numpy(np.asarray(first_block_positions, dtype=np.float32))[None].to(device)
+    return torch.from_numpy(np.asarray(first_object_locations, dtype=np.float32))[None].to(device)
 
 
 def load_world_model_from(

@@ -28,8 +28,8 @@ class HeldOutEpisode:
     # (T, H, W) int64: 0 for background, i + 1 for object_names[i]; None when not asked for.
     labels: np.ndarray | None
     object_names: tuple[str, ...]
-    # (num_blocks, 2) float32: where the blocks are in the first frame, what a conditioned SAVi starts from.
-    first_block_positions: np.ndarray
+    # (num_blocks + 1, 2) float32: where the blocks and the pusher are in the first frame, what a conditioned SAVi starts from.
+    first_object_locations: np.ndarray
 
 
 class ObjectLabeller:
@@ -75,7 +75,7 @@ def render_episodes(
 def _render_episode(env, oracle, seed: int, num_frames: int, with_labels: bool) -> HeldOutEpisode:
     observation, _ = env.reset(seed=seed)
     oracle.reset()
-    first_block_positions = observation["block_positions"]
+    first_object_locations = observation["object_locations"]
     labeller = None
     frames, labels = [], []
     for t in range(num_frames):
@@ -92,5 +92,5 @@ def _render_episode(env, oracle, seed: int, num_frames: int, with_labels: bool) 
         frames=np.stack(frames),
         labels=np.stack(labels) if with_labels else None,
         object_names=labeller.object_names if labeller else (),
-        first_block_positions=first_block_positions,
+        first_object_locations=first_object_locations,
     )

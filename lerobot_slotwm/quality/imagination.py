@@ -143,7 +143,7 @@ def imagine(
     device: str,
 ) -> Rollout:
     frames = torch.from_numpy(episode.frames).permute(0, 3, 1, 2).float() / 255  # (N, 3, H, W)
-    positions = conditioning(savi, episode.first_block_positions, device)
+    positions = conditioning(savi, episode.first_object_locations, device)
     slots = savi.encode((frames * 2 - 1)[None].to(device), positions)[0]
     past = slots[start_frame : start_frame + history]
     future = slots[start_frame + history :]

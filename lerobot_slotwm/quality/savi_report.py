@@ -53,7 +53,7 @@ def savi_report(
     scenes = render_episodes(task, blocks, config.savi.image_size, seeds, num_frames)
     per_episode = []
     for episode in tqdm(scenes, total=episodes, desc="savi quality", unit="episode"):
-        reconstruction, masks = run_savi(savi, episode.frames, episode.first_block_positions, device)
+        reconstruction, masks = run_savi(savi, episode.frames, episode.first_object_locations, device)
         per_episode.append(score_episode(episode, reconstruction, masks))
         if len(per_episode) == 1:
             write_pictures(out_dir, episode, reconstruction, masks, picture_rows)
@@ -76,11 +76,11 @@ def savi_report(
 
 
 @torch.no_grad()
-def run_savi(savi: SAVi, frames: np.ndarray, first_block_positions: np.ndarray, device: str) -> tuple[Tensor, Tensor]:
+def run_savi(savi: SAVi, frames: np.ndarray, first_object_locations: np.ndarray, device: str) -> tuple[Tensor, Tensor]:
     """uint8 frames (T, H, W, 3) -> reconstructions (T, 3, H, W) in [0, 1] and slot masks (T, K, H, W), on the CPU.
 
-    A conditioned SAVi starts from `first_block_positions` (num_blocks, 2); an unconditional one ignores them."""
-    state = savi.initial_state(1, conditioning(savi, first_block_positions, device))
+    A conditioned SAVi starts from `first_object_locations` (num_blocks + 1, 2); an unconditional one ignores them."""
+    state = savi.initial_state(1, conditioning(savi, first_object_locations, device))
     reconstructions, masks = [], []
     for frame in frames:
         image = torch.from_numpy(frame).to(device).permute(2, 0, 1).float() / 255 * 2 - 1

@@ -7,8 +7,8 @@ is truncated after `max_episode_steps` steps.
 
 Besides the original's observation keys, the env returns `pixels={"rgb": ...}` and `agent_pos`
 (effector xy then target xy), the names LeRobot's `preprocess_observation` reads; `rgb` and
-`pixels["rgb"]` are the same array, rendered once per step. `block_positions` is where each block is in
-that image, (row, column) scaled to [0, 1]: a conditioned SAVi starts its slots from it.
+`pixels["rgb"]` are the same array, rendered once per step. `object_locations` is where each block, then the
+pusher's tip, is in that image, (row, column) scaled to [0, 1]: a conditioned SAVi starts its slots from it.
 """
 
 from typing import ClassVar
@@ -40,10 +40,10 @@ PLACEMENT_DROP = 0.002
 MAX_SETTLED_TILT = 0.1  # radians
 MAX_SETTLED_HEIGHT_ERROR = 0.004  # metres above the resting height
 EFFECTOR_TRANSLATION_MARGIN = 0.1  # the measured effector may lag or overshoot the clipped target
-# `block_positions` lie in [0, 1] while a block is in the image. A block pushed off the board may leave it, but not
+# `object_locations` lie in [0, 1] while an object is in the image. A block pushed off the board may leave it, but not
 # by a whole image: the floor the camera sees (scene.VISIBLE_FLOOR_*) projects to rows -0.08..1.54, columns
 # -0.79..1.79.
-BLOCK_POSITION_BOUNDS = (-1.0, 2.0)
+OBJECT_LOCATION_BOUNDS = (-1.0, 2.0)
 
 
 class LanguageTableEnv(gym.Env):
@@ -115,8 +115,8 @@ class LanguageTableEnv(gym.Env):
                 "instruction": spaces.Box(0, 255, (INSTRUCTION_LENGTH,), dtype=np.int32),
                 "rgb": image,
                 "pixels": spaces.Dict({"rgb": image}),
-                "block_positions": spaces.Box(
-                    *BLOCK_POSITION_BOUNDS, (len(BLOCK_SETS[self.block_set]), 2), dtype=np.float32
+                "object_locations": spaces.Box(
+                    *OBJECT_LOCATION_BOUNDS, (len(BLOCK_SETS[self.block_set]) + 1, 2), dtype=np.float32
                 ),
                 "agent_pos": spaces.Box(
                     np.concatenate([low - margin, low]),
@@ -190,17 +190,18 @@ class LanguageTableEnv(gym.Env):
         return {name: self._scene.object_pose(name)[0][:2] for name in self._scene.object_names}
 
     def block_poses(self) -> dict[str, tuple[float, float, float]]:
-        """(x, y, yaw) of every block (the pole is not a block: see `object_positions`)."""
+        """(x, y, yaw) of every block (the pole is not a block: see `object_locations`)."""
         poses = {}
         for name in self._scene.block_names:
             position, euler = self._scene.object_pose(name)
             poses[name] = (float(position[0]), float(position[1]), float(euler[2]))
         return poses
 
-    def block_image_positions(self) -> np.ndarray:
-        """(num_blocks, 2) float32: each block's centre in the camera image as (row, column) divided by the image's
-        (height, width), in block-set order. The scaling makes it the same at every render size."""
-        centres = np.array([self._scene.object_pose(name)[0] for name in self._scene.block_names])
+    def object_locations(self) -> np.ndarray:
+        """(num_blocks + 1, 2) float32: each block's centre in block-set order, then the pusher's tip, in the camera
+        image as (row, column) divided by the image's (height, width): the same at every render size."""
+        blocks = [self._scene.object_pose(name)[0] for name in self._scene.block_names]
+        centres = np.array([*blocks, self._scene.pusher_tip_position()])
         columns, rows = project_to_pixels(centres, self.render_height, self.render_width).T
         return np.stack([rows / self.render_height, columns / self.render_width], axis=1).astype(np.float32)
 
@@ -378,7 +379,7 @@ class LanguageTableEnv(gym.Env):
             "rgb": self._rgb,
             "pixels": {"rgb": self._rgb},
             "agent_pos": np.concatenate([effector, target]),
-            "block_positions": self.block_image_positions(),
+            "object_locations": self.object_locations(),
         }
 
     def _info(self) -> dict:
