@@ -11,7 +11,7 @@ STAMP := $(VENV)/.installed
 # torch 10-40x slower (benchmarks/RESULTS_speed.md).
 export OMP_WAIT_POLICY := PASSIVE
 
-.PHONY: install test demo clean
+.PHONY: install test demo reproduce clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || { test -n "$(PYTHON312)" || { echo "error: python3.12 not found (lerobot 0.6.1 needs Python >= 3.12)"; exit 1; }; \
@@ -27,6 +27,11 @@ test: $(STAMP)
 
 demo: $(STAMP)
 	HF_HUB_OFFLINE=1 $(PY) -m lerobot_slotwm.demo
+
+# Issue 5's whole experiment (hours on 2 CPU cores; rerun the same command to continue an interrupted one). Flags:
+# make reproduce REPRODUCE_FLAGS="--episodes 50 --out outputs/reproduce50" (see benchmarks/reproduce_table1.py --help).
+reproduce: $(STAMP)
+	HF_HUB_OFFLINE=1 OMP_NUM_THREADS=1 $(PY) benchmarks/reproduce_table1.py $(REPRODUCE_FLAGS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,396 @@
+"""`make reproduce`: the paper's Table 1 on a CPU, through the commands a user types (issue 5's experiment).
+
+     1. `slotwm-data collect`: scripted-oracle block2block demos, 4 blocks, 64x64 (--demos)
+     2. lerobot-train SAVi (configs/cpu/savi.json)
+     3. `slotwm-quality savi`: FG-ARI and mBO of its slots on held-out episodes
+     4. `slotwm-data extract-slots`
+     5. lerobot-train the world model (configs/cpu/world_model.json), then `slotwm-quality world-model`
+     6. lerobot-train the action decoder (configs/cpu/action_decoder.json) four times: 10 future steps (ours, the
+        paper's default), 0 future steps + the instruction (ours without the world model), 1 and 5
+     7. lerobot-train LeRobot's Diffusion Policy and ACT on the same demos, for the wall time steps 2, 5 and 6-ours
+        took together (or --baseline-minutes), turned into steps by a short measured probe of each
+     8. `select_action` milliseconds of every policy (benchmarks/select_action_latency.py)
+     9. lerobot-eval of every row on every column (same --seed and --episodes for all)
+    10. <out>/RESULTS.md and <out>/success_vs_threshold.png (benchmarks/table1_report.py; rewritten after every
+        evaluation, so the table fills in while the run goes on)
+
+Everything goes under --out. A step whose result exists is skipped, an interrupted lerobot-train continues from its
+last checkpoint, so rerunning the same command continues an interrupted experiment. `steps.jsonl` records every
+command with its wall time. A quick run of the whole pipeline (minutes, numbers meaningless):
+
+    python benchmarks/reproduce_table1.py --out /tmp/r_smoke --demos 4 --savi-steps 2 --world-model-steps 2 \
+        --action-decoder-steps 2 --baseline-minutes 0.2 --probe-steps 3 --episodes 2 --episode-length 30 \
+        --quality-episodes 1
+"""
+
+import argparse
+import datetime
+import json
+import math
+import os
+import shlex
+import statistics
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+from table1_report import (
+    BASELINE_ROWS,
+    COLUMNS,
+    ROWS,
+    Layout,
+    ledger_entries,
+    logged_step_seconds,
+    read_json,
+    wall_seconds,
+    write_report,
+)
+
+from lerobot_slotwm.demo import (
+    BIN,
+    CONFIGS,
+    collect_command,
+    dataset_flags,
+    eval_command,
+    extract_slots_command,
+    run_step,
+    train_command,
+)
+
+DEMOS_REPO_ID, SLOTS_REPO_ID = "local/reproduce_demos", "local/reproduce_slots"
+BENCHMARKS = Path(__file__).resolve().parent
+
+# The action decoder's rows: flags on top of configs/cpu/action_decoder.json (ActionDecoderConfig's fields).
+ACTION_DECODER_FLAGS = {
+    "ours": ["--policy.action_decoder.num_future=10"],
+    "no_world_model": ["--policy.action_decoder.num_future=0", "--policy.action_decoder.use_instruction=true"],
+    "future_1": ["--policy.action_decoder.num_future=1"],
+    "future_5": ["--policy.action_decoder.num_future=5"],
+}
+# LeRobot's policies, from scratch (nothing can be downloaded) at 64x64; why each choice: table1_report.setup_section.
+BASELINE_FLAGS = {
+    "diffusion": [
+        "--policy.type=diffusion", "--policy.pretrained_backbone_weights=null", "--policy.use_group_norm=true",
+        "--policy.crop_shape=[56,56]", "--policy.noise_scheduler_type=DDIM", "--policy.num_inference_steps=10",
+        "--policy.horizon=16", "--policy.n_action_steps=8", "--policy.drop_n_last_frames=7",
+    ],
+    "act": [
+        "--policy.type=act", "--policy.pretrained_backbone_weights=null", "--policy.chunk_size=20",
+        "--policy.n_action_steps=10",
+    ],
+}  # fmt: skip
+# An interrupted baseline run loses at most this fraction of its steps (a DP checkpoint is about 3 GB).
+BASELINE_CHECKPOINTS = 3
+# Our training runs whose wall times, added up, are the baselines' budget.
+OUR_TRAINING = ("savi", "world_model", "ours")
+
+
+def now() -> str:
+    return datetime.datetime.now().isoformat(timespec="seconds")
+
+
+def config_value(stage: str, key: str):
+    return json.loads((CONFIGS / f"{stage}.json").read_text())[key]
+
+
+def final_checkpoint(output: Path, steps: int) -> Path:
+    """The checkpoint lerobot-train writes after its last step: the sign that a training run finished."""
+    from lerobot.common.train_utils import get_step_identifier  # lerobot takes seconds to import: only when needed
+
+    return output / "checkpoints" / get_step_identifier(steps, steps) / "pretrained_model"
+
+
+class Experiment:
+    """The steps of the module docstring, each a method; `run` executes (or, with --dry-run, prints) one command."""
+
+    def __init__(self, args: argparse.Namespace):
+        self.args, self.layout, self.dry_run = args, Layout(args.out), args.dry_run
+
+    # --- running and recording commands -------------------------------------------------------------------------------
+
+    def run(self, step: str, title: str, done: Path, command: list[str], log: Path | None = None) -> None:
+        """Run `command` unless `done` exists, and append the attempt (seconds, outcome) to steps.jsonl."""
+        if done.exists():
+            print(f"[reproduce] {title}: already done ({done})")
+            return
+        if self.dry_run:
+            print(f"[reproduce] {title}: {shlex.join(command)}")
+            return
+        entry = {"step": step, "command": command, "resumed": "--resume=true" in command, "started": now()}
+        start, entry["status"] = time.monotonic(), "failed"
+        try:
+            run_step(title, done, command, log, tag="reproduce")
+            entry["status"] = "done"
+        except KeyboardInterrupt:
+            entry["status"] = "interrupted"
+            raise
+        finally:
+            entry["seconds"] = time.monotonic() - start
+            self.layout.ledger.parent.mkdir(parents=True, exist_ok=True)
+            with self.layout.ledger.open("a") as ledger:
+                ledger.write(json.dumps(entry) + "\n")
+
+    def train(self, run: str, title: str, config: Path | None, steps: int, *flags: str) -> None:
+        output = self.layout.train_dir(run)
+        command = train_command(output, config, *flags, f"--steps={steps}", clear_unfinished=not self.dry_run)
+        self.run(run, title, final_checkpoint(output, steps), command, self.layout.log(run))
+
+    def train_stage(self, run: str, title: str, stage: str, dataset: Path, repo_id: str, steps: int | None, *extra):
+        """One of our stages from its configs/cpu/ config; `steps` None keeps the config's."""
+        steps = steps or config_value(stage, "steps")
+        log_freq = min(config_value(stage, "log_freq"), steps)  # at least one log line: the speed table reads it
+        self.train(
+            run, title, CONFIGS / f"{stage}.json", steps, *dataset_flags(dataset, repo_id), f"--log_freq={log_freq}",
+            *extra,
+        )  # fmt: skip
+
+    # --- the steps ----------------------------------------------------------------------------------------------------
+
+    def collect_demos(self) -> None:
+        demos = self.layout.demos
+        self.run("collect", "1. collect demos", demos, collect_command(demos, DEMOS_REPO_ID, self.args.demos))
+
+    def train_savi(self) -> None:
+        self.train_stage("savi", "2. train SAVi", "savi", self.layout.demos, DEMOS_REPO_ID, self.args.savi_steps)
+
+    def savi_quality(self) -> None:
+        out = self.layout.quality("savi")
+        self.run("quality_savi", "3. SAVi quality", out, [
+            str(BIN / "slotwm-quality"), "savi", f"--checkpoint={self.layout.checkpoint('savi')}", f"--out={out}",
+            f"--episodes={self.args.quality_episodes}", "--device=cpu",
+        ])  # fmt: skip
+
+    def extract_slots(self) -> None:
+        layout = self.layout
+        command = extract_slots_command(
+            layout.checkpoint("savi"), layout.demos, DEMOS_REPO_ID, layout.slots, SLOTS_REPO_ID
+        )
+        self.run("extract_slots", "4. extract slots", layout.slots, command)
+
+    def train_world_model(self) -> None:
+        self.train_stage(
+            "world_model", "5. train the world model", "world_model", self.layout.slots, SLOTS_REPO_ID,
+            self.args.world_model_steps, f"--policy.init_from={self.layout.checkpoint('savi')}",
+        )  # fmt: skip
+        out = self.layout.quality("world_model")
+        self.run("quality_world_model", "5. world-model imagination", out, [
+            str(BIN / "slotwm-quality"), "world-model", f"--checkpoint={self.layout.checkpoint('world_model')}",
+            f"--out={out}", f"--episodes={self.args.quality_episodes}", "--device=cpu",
+        ])  # fmt: skip
+
+    def train_action_decoders(self) -> None:
+        """Ours first: its wall time is part of the baselines' budget."""
+        for row, flags in ACTION_DECODER_FLAGS.items():
+            if row == "ours" or row in self.args.rows:
+                self.train_stage(
+                    row, f"6. train the action decoder, {ROWS[row]}", "action_decoder", self.layout.slots,
+                    SLOTS_REPO_ID, self.args.action_decoder_steps,
+                    f"--policy.init_from={self.layout.checkpoint('world_model')}", *flags,
+                )  # fmt: skip
+
+    def train_baselines(self) -> None:
+        for row in BASELINE_ROWS:
+            if row not in self.args.rows:
+                continue
+            steps = self.baseline_steps(row)
+            if steps is None:  # dry run: the probe has not run
+                print(f"[reproduce] 7. train {ROWS[row]}: {BASELINE_CHECKPOINTS} checkpoints, steps from the probe")
+                continue
+            self.train(
+                row, f"7. train {ROWS[row]}", None, steps, *self.baseline_flags(row, steps),
+                f"--save_freq={math.ceil(steps / BASELINE_CHECKPOINTS)}", f"--log_freq={min(50, steps)}",
+            )  # fmt: skip
+
+    def baseline_flags(self, row: str, steps: int) -> list[str]:
+        flags = [
+            *BASELINE_FLAGS[row], "--policy.device=cpu", "--policy.push_to_hub=false",
+            *dataset_flags(self.layout.demos, DEMOS_REPO_ID), f"--batch_size={self.args.baseline_batch_size}",
+            "--num_workers=1", f"--job_name={row}",
+        ]  # fmt: skip
+        if row == "diffusion":  # LeRobot's 500 warm-up steps could be longer than the whole run; ours warm up 5%
+            flags.append(f"--policy.scheduler_warmup_steps={max(1, round(0.05 * steps))}")
+        return flags
+
+    def baseline_steps(self, row: str) -> int | None:
+        """Steps that fill the budget at the speed a short probe run measured; fixed once written (a rerun keeps it)."""
+        plan_path = self.layout.baseline_plan(row)
+        if not plan_path.exists():
+            budget_s, budget_from = self.baseline_budget()
+            probe, steps = f"probe_{row}", self.args.probe_steps
+            log = self.layout.log(probe)
+            if not self.dry_run:
+                log.unlink(missing_ok=True)  # a failed earlier probe's lines would mix into the median
+            command = train_command(
+                self.layout.train_dir(probe), None, *self.baseline_flags(row, steps), f"--steps={steps}",
+                "--log_freq=1", "--save_checkpoint=false", clear_unfinished=not self.dry_run,
+            )  # fmt: skip
+            self.run(probe, f"7. probe {ROWS[row]} ({steps} steps)", plan_path, command, log)
+            if self.dry_run:
+                return None
+            self.write_baseline_plan(row, plan_path, budget_s, budget_from, log)
+        return read_json(plan_path)["steps"]
+
+    def baseline_budget(self) -> tuple[float, str]:
+        if self.args.baseline_minutes is not None:
+            return 60 * self.args.baseline_minutes, "--baseline-minutes"
+        entries = ledger_entries(self.layout)
+        walls = {run: wall_seconds(entries, run) for run in OUR_TRAINING}
+        if any(wall is None for wall in walls.values()):
+            if self.dry_run:
+                return math.nan, "our training's wall time"
+            raise RuntimeError(
+                f"no finished wall time of {[run for run, wall in walls.items() if wall is None]} in "
+                f"{self.layout.ledger} (trained by an earlier version or by hand?): pass --baseline-minutes"
+            )
+        return sum(walls.values()), " + ".join(f"{run} {wall:.0f} s" for run, wall in walls.items())
+
+    def write_baseline_plan(self, row: str, plan_path: Path, budget_s: float, budget_from: str, log: Path) -> None:
+        probe = f"probe_{row}"
+        step_seconds = logged_step_seconds(log)
+        if len(step_seconds) < 2:
+            raise RuntimeError(f"{log}: the probe logged {len(step_seconds)} steps, need 2 (--probe-steps >= 2)")
+        per_step = statistics.median(step_seconds[1:])  # the first step warms up
+        startup = max(0.0, wall_seconds(ledger_entries(self.layout), probe) - sum(step_seconds))
+        steps = max(1, math.floor((budget_s - startup) / per_step))
+        plan = {
+            "steps": steps, "budget_s": budget_s, "budget_from": budget_from, "probe_steps": self.args.probe_steps,
+            "probe_logged_steps": len(step_seconds) - 1, "probe_step_s": per_step, "probe_startup_s": startup,
+            "flags": self.baseline_flags(row, steps),
+        }  # fmt: skip
+        plan_path.parent.mkdir(parents=True, exist_ok=True)
+        plan_path.write_text(json.dumps(plan, indent=2) + "\n")
+        print(f"[reproduce] 7. {ROWS[row]}: {steps} steps ({budget_s:.0f} s budget, {per_step:.3f} s/step)")
+
+    def measure_latency(self) -> None:
+        for row in self.args.rows:
+            out = self.layout.latency(row)
+            self.run(f"latency_{row}", f"8. select_action latency, {ROWS[row]}", out, [
+                sys.executable, str(BENCHMARKS / "select_action_latency.py"),
+                f"--policy={self.layout.checkpoint(row)}", f"--calls={self.args.latency_calls}", f"--out={out}",
+            ])  # fmt: skip
+
+    def evaluate(self) -> None:
+        """Column by column, so that the first column of the table is complete early."""
+        args = self.args
+        for column in args.columns:
+            for row in args.rows:
+                out = self.layout.eval_dir(row, column)
+                command = eval_command(
+                    self.layout.checkpoint(row), out, args.episodes, args.eval_batch_size,
+                    *COLUMNS[column].env_flags(), f"--env.episode_length={args.episode_length}", f"--seed={args.seed}",
+                )  # fmt: skip
+                self.run(f"eval_{row}_{column}", f"9. eval {row} on {column}", out / "eval_info.json", command)
+                if not self.dry_run:
+                    write_report(self.layout)
+
+    def write_settings(self) -> None:
+        settings = {key: value for key, value in vars(self.args).items() if key not in ("out", "dry_run")}
+        self.layout.out.mkdir(parents=True, exist_ok=True)
+        (self.layout.out / "settings.json").write_text(json.dumps(settings, indent=2) + "\n")
+
+
+# --- the machine ------------------------------------------------------------------------------------------------------
+
+
+def cpu_model() -> str:
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return "unknown CPU model"
+
+
+@contextmanager
+def recorded_run(layout: Layout):
+    """Append this invocation (start, end, load averages, settings of the OpenMP threads) to machine.json."""
+    machine = read_json(layout.machine) or {"runs": []}
+    machine.update(nproc=len(os.sched_getaffinity(0)), cpu_model=cpu_model())
+    machine.update(omp_num_threads=os.environ.get("OMP_NUM_THREADS", "unset"))
+    machine.update(omp_wait_policy=os.environ.get("OMP_WAIT_POLICY", "unset"))
+    run = {"start": now(), "loadavg_start": os.getloadavg(), "argv": sys.argv}
+    machine["runs"].append(run)
+
+    def save():
+        layout.machine.write_text(json.dumps(machine, indent=2) + "\n")
+
+    save()
+    run["status"] = "failed"
+    try:
+        yield
+        run["status"] = "finished"
+    except KeyboardInterrupt:
+        run["status"] = "interrupted"
+        raise
+    finally:
+        run.update(end=now(), loadavg_end=os.getloadavg())
+        save()
+
+
+# --- the command line -------------------------------------------------------------------------------------------------
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=Path("outputs/reproduce"), help="folder for everything")
+    parser.add_argument("--demos", type=int, default=200, help="oracle block2block demos to train on")
+    parser.add_argument("--savi-steps", type=int, default=None, help="default: configs/cpu/savi.json's steps")
+    parser.add_argument("--world-model-steps", type=int, default=None, help="default: the config's steps")
+    parser.add_argument("--action-decoder-steps", type=int, default=None, help="default: the config's (each row)")
+    parser.add_argument(
+        "--baseline-minutes", type=float, default=None,
+        help="training time of DP and ACT each (default: the measured wall time of SAVi + world model + ours)",
+    )  # fmt: skip
+    parser.add_argument("--baseline-batch-size", type=int, default=8, help="DP and ACT batch size (LeRobot's default)")
+    parser.add_argument("--probe-steps", type=int, default=10, help="steps of the probe that times DP and ACT")
+    parser.add_argument("--episodes", type=int, default=200, help="evaluation episodes per cell (the paper's 200)")
+    parser.add_argument("--eval-batch-size", type=int, default=10, help="envs stepped together in lerobot-eval")
+    parser.add_argument(
+        "--seed", type=int, default=1_000_000,
+        help="first evaluation episode's seed, the same for every cell (far above collect's seeds, which start at 0)",
+    )  # fmt: skip
+    parser.add_argument("--episode-length", type=int, default=200, help="evaluation step cap (the paper's 200)")
+    parser.add_argument("--quality-episodes", type=int, default=10, help="held-out episodes for slotwm-quality")
+    parser.add_argument("--latency-calls", type=int, default=20, help="timed select_action calls per policy")
+    parser.add_argument("--rows", nargs="+", choices=list(ROWS), default=list(ROWS), help="rows to train and evaluate")
+    parser.add_argument("--columns", nargs="+", choices=list(COLUMNS), default=list(COLUMNS), help="columns to run")
+    parser.add_argument("--dry-run", action="store_true", help="print the commands that would run, run nothing")
+    args = parser.parse_args(argv)
+    for flag in ("demos", "savi_steps", "world_model_steps", "action_decoder_steps", "baseline_batch_size",
+                 "episodes", "eval_batch_size", "episode_length", "quality_episodes", "latency_calls"):  # fmt: skip
+        value = getattr(args, flag)
+        if value is not None and value < 1:
+            parser.error(f"--{flag.replace('_', '-')} must be at least 1, got {value}")
+    if args.probe_steps < 2:
+        parser.error(f"--probe-steps must be at least 2 (its first step is left out), got {args.probe_steps}")
+    if args.baseline_minutes is not None and args.baseline_minutes <= 0:
+        parser.error(f"--baseline-minutes must be positive, got {args.baseline_minutes}")
+    return args
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    experiment = Experiment(args)
+    steps = (
+        experiment.collect_demos, experiment.train_savi, experiment.savi_quality, experiment.extract_slots,
+        experiment.train_world_model, experiment.train_action_decoders, experiment.train_baselines,
+        experiment.measure_latency, experiment.evaluate,
+    )  # fmt: skip
+    if args.dry_run:
+        for step in steps:
+            step()
+        return
+    experiment.write_settings()
+    with recorded_run(experiment.layout):
+        for step in steps:
+            step()
+    print(f"[reproduce] wrote {write_report(experiment.layout)}")
+
+
+if __name__ == "__main__":
+    try:
+        main()
+    except subprocess.CalledProcessError as error:
+        sys.exit(f"[reproduce] failed: {shlex.join(error.cmd)} exited with {error.returncode}; rerun to continue")
+    except RuntimeError as error:
+        sys.exit(f"[reproduce] error: {error}")
