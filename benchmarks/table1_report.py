@@ -428,8 +428,9 @@ def write_report(layout: Layout) -> Path:
         "## The paper's numbers",
         "",
         "200 episodes per cell in Google's Language-Table simulator (ours: a PyBullet re-implementation); the paper "
-        "gives the future-step ablations at 0.05 only. Paper models are trained on the real Language-Table data "
-        "with the paper's sizes on GPUs; this run uses configs/cpu/ and the demos above.",
+        "gives the future-step ablations at 0.05 only. The paper trains on Language-Table's 7,000 human-teleoperated "
+        "simulated block2block episodes (at least 50 steps each) with the paper's sizes on GPUs, and its SAVi is "
+        "unconditional; this run uses configs/cpu/ and the oracle demos above.",
         "",
         *paper_table(),
         "",
