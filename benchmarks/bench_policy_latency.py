@@ -18,8 +18,10 @@ What is timed (milliseconds of wall clock and of process CPU time; the policy al
   the measured cost of one denoising step (the U-Net and scheduler call of `conditional_sample`); `--dp-full` also
   measures one real 100-step invocation per batch size to check that sum.
 
-All models see the same observation. The candidates are measured in interleaved rounds so that the load of a shared
-machine falls on all of them alike: compare the ratios more than the absolute numbers.
+All models see the same observation; a conditioned SAVi (configs/cpu: `savi.num_conditioned_slots`) also gets
+random object locations (n, 2) in [0, 1], which it reads at an episode's first frame. The candidates are measured in
+interleaved rounds so that the load of a shared machine falls on all of them alike: compare the ratios more than the
+absolute numbers.
 """
 
 # ruff: noqa: E402 (OMP_WAIT_POLICY must be set before torch is imported)
@@ -41,6 +43,7 @@ import torch
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.policies.act.configuration_act import ACTConfig
 from lerobot.policies.act.modeling_act import ACTPolicy
+from torch import Tensor
 
 from lerobot_slotwm.configuration_slotwm import STAGES, SlotWMConfig
 from lerobot_slotwm.modeling_slotwm import SlotWMPolicy
@@ -50,6 +53,7 @@ from lerobot_slotwm.nn.savi import SAViConfig
 
 CONFIGS = Path(__file__).parents[1] / "configs"
 IMAGE_KEY, STATE_KEY, SLOTS_KEY = "observation.images.rgb", "observation.state", "observation.slots"
+OBJECT_LOCATIONS_KEY = "observation.object_locations"
 STATE_DIM, ACTION_DIM = 4, 2
 INSTRUCTIONS = ["push the red moon to the blue cube", "slide the green star next to the yellow pentagon"]
 T5_BASE_SIZES = dict(d_model=768, d_kv=64, d_ff=3072, num_layers=12, num_heads=12)
@@ -106,9 +110,14 @@ def save_t5_base_sized_encoder(folder: Path) -> str:
 
 
 def slotwm_config(stage, sizes, text_encoder, init_from=None) -> SlotWMConfig:
+    """The features a stage's dataset has: frames (savi) or slots, and the object locations if SAVi is conditioned."""
     savi, world_model, action_decoder, _ = sizes
-    image = PolicyFeature(type=FeatureType.VISUAL, shape=(3, savi.image_size, savi.image_size))
-    slots = PolicyFeature(type=FeatureType.STATE, shape=(savi.num_slots, savi.slot_dim))
+    if stage == "savi":
+        inputs = {IMAGE_KEY: PolicyFeature(type=FeatureType.VISUAL, shape=(3, savi.image_size, savi.image_size))}
+    else:
+        inputs = {SLOTS_KEY: PolicyFeature(type=FeatureType.STATE, shape=(savi.num_slots, savi.slot_dim))}
+    if savi.num_conditioned_slots:
+        inputs[OBJECT_LOCATIONS_KEY] = PolicyFeature(type=FeatureType.STATE, shape=(savi.num_conditioned_slots, 2))
     return SlotWMConfig(
         device="cpu",
         stage=stage,
@@ -117,10 +126,17 @@ def slotwm_config(stage, sizes, text_encoder, init_from=None) -> SlotWMConfig:
         savi=savi,
         world_model=world_model,
         action_decoder=action_decoder,
-        input_features={IMAGE_KEY: image} if stage == "savi" else {SLOTS_KEY: slots},
+        input_features=inputs,
         output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,))},
         push_to_hub=False,
     )
+
+
+def object_locations(savi: SAViConfig, *leading: int) -> dict[str, Tensor]:
+    """A conditioned SAVi's extra input, (*leading, num_conditioned_slots, 2) random (row, column) in [0, 1]; else {}."""
+    if not savi.num_conditioned_slots:
+        return {}
+    return {OBJECT_LOCATIONS_KEY: torch.rand(*leading, savi.num_conditioned_slots, 2)}
 
 
 def build_slotwm_stages(sizes, text_encoder: str, workdir: Path) -> dict[str, SlotWMPolicy]:
@@ -199,7 +215,7 @@ class SlotWMTimer:
     def __init__(self, policy: SlotWMPolicy, obs: dict):
         self.policy, self.obs = policy, obs
         policy.reset()
-        self._savi_state = policy.savi.initial_state(obs[IMAGE_KEY].shape[0])
+        self._savi_state = policy.savi.initial_state(obs[IMAGE_KEY].shape[0], obs.get(OBJECT_LOCATIONS_KEY))
         self._history: list[torch.Tensor] = []
         for _ in range(3):  # warm-up, and leave the first frame of the episode (no predictor) behind
             self.select_action()
@@ -338,7 +354,10 @@ def summary(values: list[float]) -> tuple[float, float]:
 def run_batch(batch_size, slotwm_policies, dp, act, args) -> dict[str, dict[str, list[float]]]:
     image_size = next(iter(slotwm_policies.values())).config.savi.image_size
     obs = observation(batch_size, image_size)
-    timers = {name: SlotWMTimer(policy, obs) for name, policy in slotwm_policies.items()}
+    timers = {
+        name: SlotWMTimer(policy, {**obs, **object_locations(policy.config.savi, batch_size)})
+        for name, policy in slotwm_policies.items()
+    }
     act_timer = ChunkTimer(act, obs, act.config.n_action_steps)
     dp_timer = DiffusionTimer(dp, obs, args.dp_measured_steps)
     samples = {name: {} for name in [*timers, "act", "diffusion"]}

@@ -10,6 +10,7 @@ backward, gradient-norm clipping at the config's value, the config's optimizer s
 `get_optim_params()`), `zero_grad`. The batches are synthetic with the shapes the stage's dataset windows give:
 
     savi            observation.images.rgb (B, clip_len, 3, S, S)
+                    + observation.object_locations (B, clip_len, n, 2) in [0, 1] if SAVi is conditioned (n slots)
     world_model     observation.slots (B, history + rollout, K, D), task
     action_decoder  observation.slots (B, history, K, D), action (B, 1, 2), task
 
@@ -50,6 +51,7 @@ from bench_policy_latency import (
     build_act,
     build_diffusion,
     build_slotwm_stages,
+    object_locations,
     paper_or_cpu_text_encoder,
     stage_sizes,
 )
@@ -71,8 +73,11 @@ def slotwm_batch(policy, batch_size: int) -> dict:
     config = policy.config
     num_slots, slot_dim = config.slots_shape
     if config.stage == "savi":
-        size = config.savi.image_size
-        return {IMAGE_KEY: torch.rand(batch_size, config.savi.clip_len, 3, size, size)}
+        size, clip_len = config.savi.image_size, config.savi.clip_len
+        return {
+            IMAGE_KEY: torch.rand(batch_size, clip_len, 3, size, size),
+            **object_locations(config.savi, batch_size, clip_len),
+        }
     frames = config.world_model.history + (config.world_model.rollout if config.stage == "world_model" else 0)
     batch = {SLOTS_KEY: torch.randn(batch_size, frames, num_slots, slot_dim), "task": tasks(batch_size)}
     if config.stage == "action_decoder":
@@ -144,6 +149,7 @@ def main():
     parser.add_argument(
         "--paper-text-encoder", default=None, help="a local T5-base folder (default: random T5-base-sized)"
     )
+    parser.add_argument("--json", type=Path, default=None, help="write all samples here")
     args = parser.parse_args()
     try:
         measure_batch = parse_measure_batch(args.measure_batch)
@@ -192,6 +198,12 @@ def main():
                 print(f"  round {round_index}: {label} batch {measured}: {times['iteration'] / 1000:.2f} s", flush=True)
 
     print_table(candidates, samples)
+    if args.json:
+        rows = [
+            {"model": label, "config_batch": batch_size, "measured_batch": measured, "samples_ms": samples[index]}
+            for index, (label, batch_size, measured, _) in enumerate(candidates)
+        ]
+        args.json.write_text(json.dumps(rows, indent=1))
 
 
 def print_table(candidates, samples) -> None:
