@@ -12,6 +12,9 @@ budget, and scores it every --eval-every steps on held-out episodes, run recurre
   SAVi's conditional variant.
 - --position-weight W (with --condition): an extra loss W * MSE between a linear read-out of each conditioned slot
   and its block's centroid, at every frame of the clip, so that a slot is trained to keep its block over time.
+- --learned-slot-saturation-penalty P (with --condition): an extra loss P x the mean mask of the learned (not
+  conditioned) slots over strongly coloured pixels (saturation > 0.3: the blocks, not the board, arm or floor), so that
+  the background slot cannot take the blocks away from their conditioned slots.
 
     OMP_NUM_THREADS=1 python benchmarks/cpu_recipe/train_savi.py --train /tmp/g_reset64_train.npz \
         --eval /tmp/g_reset64_eval.npz --minutes 10 --name T1 --out /tmp/g_runs
@@ -69,7 +72,7 @@ class ConditionedSAVi(SAVi):
         self.position_head = nn.Linear(config.slot_dim, 2)
         self.centroids: torch.Tensor | None = None  # set per batch: (B, 4, 2)
 
-    def initial_state(self, batch_size: int) -> SAViState:
+    def initial_state(self, batch_size: int, positions=None) -> SAViState:
         state = super().initial_state(batch_size)
         block_slots = self.position_mlp(self.centroids)
         state.slots = torch.cat([block_slots, state.slots[:, NUM_BLOCKS:]], dim=1)
@@ -202,6 +205,7 @@ def main():
     parser.add_argument("--saturation-weight", type=float, default=0.0)
     parser.add_argument("--condition", action="store_true")
     parser.add_argument("--position-weight", type=float, default=0.0)
+    parser.add_argument("--learned-slot-saturation-penalty", type=float, default=0.0)
     parser.add_argument(
         "--no-lstm",
         action="store_true",
@@ -278,6 +282,12 @@ def main():
             clip_centroids = block_centroids(labels[episodes[:, None], clip_index], object_names)
             read_out = model.position_head(output["slots"][:, :, :NUM_BLOCKS])
             loss = loss + args.position_weight * F.mse_loss(read_out, clip_centroids)
+        if args.learned_slot_saturation_penalty:
+            rgb01 = (video + 1) / 2
+            coloured = (rgb01.amax(dim=2) - rgb01.amin(dim=2) > 0.3).float()  # (B, T, H, W)
+            learned_mask = output["masks"][:, :, NUM_BLOCKS:, 0].sum(dim=2)  # (B, T, H, W)
+            penalty = (learned_mask * coloured).sum() / coloured.sum().clamp(min=1)
+            loss = loss + args.learned_slot_saturation_penalty * penalty
         optimizer.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), args.grad_clip)
