@@ -14,7 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from .arguments import add_output_arguments, output_target
-from .features import ACTION_KEY, OBJECT_LOCATIONS_KEY, EPISODE_SEED_KEY, FPS, IMAGE_KEY, STATE_KEY
+from .features import ACTION_KEY, EPISODE_SEED_KEY, FPS, IMAGE_KEY, OBJECT_LOCATIONS_KEY, STATE_KEY
 from .writer import OutputTarget, ResumableDatasetWriter
 
 SLOTS_KEY = "observation.slots"
@@ -60,12 +60,12 @@ def extract_slots(
         )
     if source.meta.fps != FPS:
         raise ValueError(f"{source.root}: fps is {source.meta.fps}, Language-Table datasets are {FPS} fps")
-    if savi.config.num_conditioned_slots and OBJECT_LOCATIONS_KEY not in source.meta.features:
-        raise ValueError(
-            f"{source.root}: the SAVi of {savi_checkpoint} starts from the objects' image positions, but the dataset has no "
-            f"{OBJECT_LOCATIONS_KEY!r}; only `slotwm-data collect` records it"
-        )
     if savi.config.num_conditioned_slots:
+        if OBJECT_LOCATIONS_KEY not in source.meta.features:
+            raise ValueError(
+                f"{source.root}: the SAVi of {savi_checkpoint} starts from the objects' image positions, but the "
+                f"dataset has no {OBJECT_LOCATIONS_KEY!r}; only `slotwm-data collect` records it"
+            )
         num_objects = source.meta.features[OBJECT_LOCATIONS_KEY]["shape"][0]
         if num_objects != savi.config.num_conditioned_slots:
             raise ValueError(

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .features import ACTION_KEY, OBJECT_LOCATIONS_KEY, EPISODE_SEED_KEY, IMAGE_KEY, STATE_KEY
+from .features import ACTION_KEY, EPISODE_SEED_KEY, IMAGE_KEY, OBJECT_LOCATIONS_KEY, STATE_KEY
 
 
 @dataclass

@@ -190,7 +190,7 @@ class LanguageTableEnv(gym.Env):
         return {name: self._scene.object_pose(name)[0][:2] for name in self._scene.object_names}
 
     def block_poses(self) -> dict[str, tuple[float, float, float]]:
-        """(x, y, yaw) of every block (the pole is not a block: see `object_locations`)."""
+        """(x, y, yaw) of every block (the pole is not a block: see `object_positions`)."""
         poses = {}
         for name in self._scene.block_names:
             position, euler = self._scene.object_pose(name)
