@@ -1,8 +1,8 @@
 """Per-frame FG-ARI by frame index of a train_savi.py checkpoint: does the binding hold along the episode?
 
 A slot encoder that binds at frame 0 and then drifts scores well per frame early and badly later; this is what
-told T3 (bound at t = 0-1, lost by t = 10) from a loss problem. Works for --condition checkpoints with
---decode-size 32 (the runs it was written for).
+told T3 (bound at t = 0-1, lost by t = 10) from a loss problem. Works for --condition checkpoints written since
+the decoder's resolution became SAViConfig.decoder_resolution (T10 on).
 
     OMP_NUM_THREADS=1 python benchmarks/cpu_recipe/probe_binding_over_time.py /tmp/g_runs/T3.../savi.pt \
         /tmp/g_reset64_eval.npz
@@ -14,7 +14,6 @@ import numpy as np
 import torch
 from train_savi import (
     ConditionedSAVi,
-    LowResolutionDecoder,
     block_centroids,
     to_model_range,
 )
@@ -35,7 +34,6 @@ def main(checkpoint_path: str, eval_path: str) -> None:
     )
     config = SAViConfig(**fields)
     model = ConditionedSAVi(config)
-    model.decoder = LowResolutionDecoder(config, 32)
     model.load_state_dict(checkpoint["state_dict"])
     model.eval()
     held_out = np.load(eval_path)

@@ -21,7 +21,6 @@ budget, and scores it every --eval-every steps on held-out episodes, run recurre
 """
 
 import argparse
-import dataclasses
 import json
 import math
 import time
@@ -32,7 +31,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from lerobot_slotwm.nn.savi import SAVi, SAViConfig, SAViState, SpatialBroadcastDecoder
+from lerobot_slotwm.nn.savi import SAVi, SAViConfig, SAViState, saturation
 from lerobot_slotwm.quality.metrics import fg_ari, mean_best_overlap, psnr
 
 NUM_BLOCKS = 4
@@ -79,35 +78,12 @@ class ConditionedSAVi(SAVi):
         return state
 
 
-class LowResolutionDecoder(nn.Module):
-    """Cheaper decoder: the broadcast decoder built for decode_size (< image size), then its RGB and alpha logits
-    upsampled bilinearly to full size. Most of the broadcast decoder's cost is its full-resolution layers."""
-
-    def __init__(self, config: SAViConfig, decode_size: int):
-        super().__init__()
-        self.inner = SpatialBroadcastDecoder(
-            dataclasses.replace(config, image_size=decode_size)
-        )
-        self.image_size = config.image_size
-
-    def forward(self, slots: torch.Tensor) -> torch.Tensor:
-        small = self.inner(slots)
-        return F.interpolate(
-            small,
-            size=(self.image_size, self.image_size),
-            mode="bilinear",
-            align_corners=False,
-        )
-
-
 def weighted_mse(
     reconstruction: torch.Tensor, target: torch.Tensor, saturation_weight: float
 ) -> torch.Tensor:
     if saturation_weight == 0:
         return F.mse_loss(reconstruction, target)
-    rgb01 = (target + 1) / 2
-    saturation = rgb01.amax(dim=-3, keepdim=True) - rgb01.amin(dim=-3, keepdim=True)
-    weight = 1 + saturation_weight * saturation
+    weight = 1 + saturation_weight * saturation(target)
     weight = weight / weight.mean(dim=(-2, -1), keepdim=True)
     return (weight * (reconstruction - target) ** 2).mean()
 
@@ -200,7 +176,7 @@ def main():
         "--decode-size",
         type=int,
         default=0,
-        help="0: full size; else LowResolutionDecoder",
+        help="0: full size; else SAViConfig.decoder_resolution",
     )
     parser.add_argument("--saturation-weight", type=float, default=0.0)
     parser.add_argument("--condition", action="store_true")
@@ -239,11 +215,10 @@ def main():
         decoder_channels=args.dec_channels,
         decoder_kernel_size=args.dec_kernel,
         decoder_broadcast_size=args.broadcast,
+        decoder_resolution=args.decode_size or None,
         clip_len=args.clip_len,
     )
     model = ConditionedSAVi(config) if args.condition else SAVi(config)
-    if args.decode_size:
-        model.decoder = LowResolutionDecoder(config, args.decode_size)
     optimizer = torch.optim.Adam(model.parameters(), lr=args.lr)
     out_dir = Path(args.out) / args.name
     out_dir.mkdir(parents=True, exist_ok=True)
