@@ -2,7 +2,9 @@
 
 Attempt number i runs with seed `--seed + i`, in one of `--workers` simulator processes; attempts come
 back in order, so the dataset does not depend on the number of workers (up to float rounding). Every frame carries its
-episode's seed (`episode_seed`): `rollout.run_oracle_episode(env, ScriptedOracle(env), seed)` replays it. Every
+episode's seed (`episode_seed`): `rollout.run_oracle_episode(env, ScriptedOracle(env), seed, action_noise)` replays it.
+`--action-noise` makes the env execute noisy actions while the recorded actions stay the oracle's, so that
+behaviour cloning sees how to recover from states off the oracle's path. Every
 frame also carries where each block and the pusher are in the image (`observation.object_locations`), for a conditioned SAVi.
 Runs with different `--seed` values share episodes unless the seeds are further apart than the number
 of attempts.
@@ -10,6 +12,7 @@ of attempts.
 
 import argparse
 import logging
+import math
 from contextlib import closing
 
 from tqdm import tqdm
@@ -48,15 +51,19 @@ def collect(
     resume: bool = False,
     checkpoint_every: int = 100,
     max_steps: int = MAX_STEPS,
+    action_noise: float = 0.0,
 ) -> dict[str, int]:
     """Record `episodes` oracle demos (successful ones only unless `keep_failures`).
 
-    Returns {"episodes": written, "attempts": simulated}. Stops with a warning, keeping what it has,
+    `action_noise` (metres) perturbs the executed actions, not the recorded ones (see
+    `rollout.run_oracle_episode`). Returns {"episodes": written, "attempts": simulated}. Stops with a warning, keeping what it has,
     after ATTEMPTS_PER_EPISODE * `episodes` attempts.
     """
     check_task_and_blocks(task, blocks)
     if episodes < 1 or max_steps < 1 or min(image_size) < 1 or seed < 0:
         raise ValueError("--episodes, --max-steps and --image-size must be positive and --seed >= 0.")
+    if not (math.isfinite(action_noise) and action_noise >= 0):
+        raise ValueError(f"--action-noise must be a standard deviation in metres >= 0, got {action_noise}.")
     settings = {
         "command": "collect",
         "task": task,
@@ -66,6 +73,7 @@ def collect(
         "use_videos": use_videos,
         "keep_failures": keep_failures,
         "max_steps": max_steps,
+        "action_noise": action_noise,
     }
     from lerobot_slotwm.sim.blocks import BLOCK_SETS
 
@@ -82,7 +90,7 @@ def collect(
             (seed + i for i in range(attempts, max_attempts)),
             workers,
             initializer=init_simulator,
-            initargs=(task, blocks, tuple(image_size), max_steps),
+            initargs=(task, blocks, tuple(image_size), max_steps, action_noise),
         )
         with closing(rollouts), progress:
             for episode in () if kept >= episodes else rollouts:  # a resumed run can start with all done
@@ -115,6 +123,13 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         "--max-steps", type=int, default=MAX_STEPS, help=f"Step cap per episode (default: {MAX_STEPS})."
     )
     parser.add_argument("--keep-failures", action="store_true", help="Also keep episodes the oracle did not finish.")
+    parser.add_argument(
+        "--action-noise",
+        type=float,
+        default=0.0,
+        help="Std (metres) of Gaussian noise added to the executed actions; the recorded actions stay the "
+        "oracle's (default: 0, the oracle's own path).",
+    )
     add_output_arguments(parser)
     add_recording_arguments(parser, default_image_size=list(DEFAULT_IMAGE_SIZE), default_workers=1)
     parser.set_defaults(run=run)
@@ -135,5 +150,6 @@ def run(args: argparse.Namespace) -> None:
         resume=args.resume,
         checkpoint_every=args.checkpoint_every,
         max_steps=args.max_steps,
+        action_noise=args.action_noise,
     )
     print(f"Wrote {summary['episodes']} episodes ({summary['attempts']} attempts) to {target.root}")

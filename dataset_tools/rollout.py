@@ -37,10 +37,18 @@ class OracleEpisode:
         ]
 
 
-def run_oracle_episode(env, oracle, seed: int) -> OracleEpisode:
-    """Reset `env` with `seed` and let the oracle push until success or the step cap."""
+def run_oracle_episode(env, oracle, seed: int, action_noise: float = 0.0) -> OracleEpisode:
+    """Reset `env` with `seed` and let the oracle push until success or the step cap.
+
+    With `action_noise` > 0 the env executes the oracle's action plus Gaussian noise of that standard
+    deviation (metres, per axis) while the episode records the oracle's own action: the states then
+    stray from the oracle's path and the labels show how to come back (noise injection against the
+    compounding errors of behaviour cloning, as DART). The noise is drawn from `seed`, so a replay
+    with the same seed and noise reproduces the episode.
+    """
     observation, info = env.reset(seed=seed)
     oracle.reset()
+    noise = np.random.default_rng(seed)
     instruction = env.task_description
     images, states, actions, object_locations = [], [], [], []
     terminated = truncated = False
@@ -50,7 +58,8 @@ def run_oracle_episode(env, oracle, seed: int) -> OracleEpisode:
         states.append(np.concatenate([observation["effector_translation"], observation["effector_target_translation"]]))
         actions.append(action)
         object_locations.append(observation["object_locations"])
-        observation, _, terminated, truncated, info = env.step(action)
+        executed = action + noise.normal(0.0, action_noise, size=2) if action_noise > 0 else action
+        observation, _, terminated, truncated, info = env.step(executed)
     return OracleEpisode(
         seed=seed,
         success=bool(info["is_success"]),
@@ -66,7 +75,9 @@ def run_oracle_episode(env, oracle, seed: int) -> OracleEpisode:
 _simulator: dict = {}
 
 
-def init_simulator(task: str, blocks: str, image_size: tuple[int, int], max_steps: int) -> None:
+def init_simulator(
+    task: str, blocks: str, image_size: tuple[int, int], max_steps: int, action_noise: float = 0.0
+) -> None:
     # Imported here so that `slotwm-data convert` does not need PyBullet.
     from lerobot_slotwm.sim.env import LanguageTableEnv
     from lerobot_slotwm.sim.oracle import ScriptedOracle
@@ -78,8 +89,8 @@ def init_simulator(task: str, blocks: str, image_size: tuple[int, int], max_step
         render_width=image_size[1],
         max_episode_steps=max_steps,
     )
-    _simulator.update(env=env, oracle=ScriptedOracle(env))
+    _simulator.update(env=env, oracle=ScriptedOracle(env), action_noise=action_noise)
 
 
 def run_attempt(seed: int) -> OracleEpisode:
-    return run_oracle_episode(_simulator["env"], _simulator["oracle"], seed)
+    return run_oracle_episode(_simulator["env"], _simulator["oracle"], seed, _simulator["action_noise"])

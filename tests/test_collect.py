@@ -79,6 +79,30 @@ def test_an_episode_replays_from_its_recorded_seed(oracle_dataset):
     assert_same_rollout(replay.object_locations, episode_column(dataset, episode_index, "observation.object_locations"))
 
 
+def test_action_noise_moves_the_states_but_records_the_oracles_actions(tmp_path):
+    from lerobot_slotwm.sim.env import LanguageTableEnv
+    from lerobot_slotwm.sim.oracle import ScriptedOracle
+
+    env = LanguageTableEnv(task="block2block", blocks="4", render_height=SIZE[0], render_width=SIZE[1])
+    oracle = ScriptedOracle(env)
+    clean = run_oracle_episode(env, oracle, seed=3)
+    noisy = run_oracle_episode(env, oracle, seed=3, action_noise=0.01)
+    # The env's effector target is the sum of the executed actions (no clipping at these sizes), so the
+    # noise shows in the states while every recorded action is still one the oracle chose.
+    executed = np.diff(noisy.states[:, 2:], axis=0)
+    assert np.abs(executed - noisy.actions[:-1]).max() > 0.005
+    np.testing.assert_array_equal(noisy.states[0], clean.states[0])
+    assert not np.array_equal(noisy.states[1], clean.states[1])
+    # The noise comes from the seed: replaying the same seed and noise reproduces the episode bit for bit.
+    again = run_oracle_episode(env, oracle, seed=3, action_noise=0.01)
+    env.close()
+    assert_same_rollout(again.actions, noisy.actions)
+    assert_same_rollout(again.states, noisy.states)
+    with pytest.raises(ValueError, match="--action-noise must be a standard deviation"):
+        collect(OutputTarget("t/x", tmp_path / "a"), action_noise=-0.01)
+    assert not (tmp_path / "a").exists()
+
+
 def test_worker_processes_give_the_same_episodes(tmp_path, oracle_dataset):
     root, _ = oracle_dataset
     in_process = load(root)
@@ -165,6 +189,7 @@ def test_bad_flags_are_refused_with_the_valid_values(tmp_path, capsys):
         "--image-size",
         "--workers",
         "--keep-failures",
+        "--action-noise",
     ):
         assert flag in help_text
     assert main(["collect", "--repo-id", "t/x", "--root", str(tmp_path / "b"), "--task", "nope"]) == 1

@@ -1,0 +1,120 @@
+"""How much success can behaviour cloning get from our demos when it sees the true object locations?
+
+A diagnostic for the CPU recipe, not part of the method: if an MLP on the simulator's exact object
+locations (what the conditioned slots are trained to hold), the effector state and the instruction's
+sentence embedding cannot reach the success target from N demos, no slot encoder or world model
+trained on the same N demos will, and the lever is the number of demos, not the models.
+
+    python benchmarks/cpu_recipe/state_bc.py --dataset outputs/recipe1/data/demos --episodes 100
+
+Trains in memory (seconds), then runs the closed loop in `LanguageTableEnv` (block2block, 4 blocks,
+seeds from --seed, success at 0.05) and prints the success rate.
+"""
+
+import argparse
+import glob
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from lerobot_slotwm.nn.text_encoder import FrozenTextEncoder
+from lerobot_slotwm.sim.env import LanguageTableEnv
+
+
+def load_demos(root: Path):
+    frames = pd.concat(pd.read_parquet(path) for path in sorted(glob.glob(str(root / "data/*/*.parquet"))))
+    tasks = pd.read_parquet(root / "meta/tasks.parquet")
+    task_of_index = {int(index): task for task, index in zip(tasks.index, tasks["task_index"], strict=True)}
+    locations = np.stack([np.stack(row).reshape(-1) for row in frames["observation.object_locations"]])
+    state = np.stack(frames["observation.state"].to_numpy())
+    actions = np.stack(frames["action"].to_numpy())
+    instructions = [task_of_index[int(index)] for index in frames["task_index"]]
+    return locations.astype(np.float32), state.astype(np.float32), actions.astype(np.float32), instructions
+
+
+class StatePolicy(nn.Module):
+    def __init__(self, input_dim: int, hidden: int, action_dim: int = 2):
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Linear(input_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+            nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, action_dim),
+        )
+
+    def forward(self, x):
+        return self.net(x)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--dataset", type=Path, required=True, help="a LeRobotDataset folder written by slotwm-data collect")
+    parser.add_argument("--steps", type=int, default=4000)
+    parser.add_argument("--hidden", type=int, default=256)
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=1000000)
+    parser.add_argument("--no-state", action="store_true", help="leave the effector state out of the input")
+    parser.add_argument("--out", type=Path, default=None, help="append a JSON line with the result here")
+    args = parser.parse_args()
+    torch.manual_seed(0)
+
+    locations, state, actions, instructions = load_demos(args.dataset)
+    text = FrozenTextEncoder("sentence-transformers/all-MiniLM-L6-v2")
+    embeddings = text.encode(instructions).numpy()
+    parts = [locations, embeddings] if args.no_state else [locations, state, embeddings]
+    inputs = np.concatenate(parts, axis=1)
+    mean, std = inputs.mean(0), inputs.std(0) + 1e-6
+    action_mean, action_std = actions.mean(0), actions.std(0) + 1e-6
+    x = torch.from_numpy((inputs - mean) / std)
+    y = torch.from_numpy((actions - action_mean) / action_std)
+
+    policy = StatePolicy(x.shape[1], args.hidden)
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-3, weight_decay=1e-4)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, args.steps)
+    start = time.perf_counter()
+    for step in tqdm(range(args.steps), desc="train", mininterval=5):
+        batch = torch.randint(0, len(x), (256,))
+        loss = ((policy(x[batch]) - y[batch]) ** 2).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        schedule.step()
+    train_s = time.perf_counter() - start
+    with torch.no_grad():
+        final_mse = float(((policy(x) - y) ** 2).mean())
+    print(f"{len(x)} frames, train {train_s:.0f} s, final standardised action MSE {final_mse:.3f}")
+
+    env = LanguageTableEnv(task="block2block", blocks="4", render_height=18, render_width=32)
+    successes = 0
+    policy.eval()
+    for episode in tqdm(range(args.episodes), desc="eval", mininterval=5):
+        observation, _ = env.reset(seed=args.seed + episode)
+        embedding = text.encode([env.task_description]).numpy()[0]
+        for _ in range(200):
+            features = [observation["object_locations"].reshape(-1), embedding]
+            if not args.no_state:
+                features.insert(1, observation["agent_pos"])
+            feature = (np.concatenate(features) - mean) / std
+            with torch.no_grad():
+                action = policy(torch.from_numpy(feature.astype(np.float32))[None])[0].numpy()
+            observation, _, terminated, truncated, info = env.step(action * action_std + action_mean)
+            if terminated or truncated:
+                break
+        successes += bool(info["is_success"])
+    result = {
+        "dataset": str(args.dataset), "frames": len(x), "steps": args.steps, "no_state": args.no_state,
+        "final_mse": round(final_mse, 4), "episodes": args.episodes, "seed": args.seed,
+        "success": successes / args.episodes,
+    }
+    print(json.dumps(result))
+    if args.out is not None:
+        with args.out.open("a") as file:
+            file.write(json.dumps(result) + "\n")
+
+
+if __name__ == "__main__":
+    main()
