@@ -51,7 +51,9 @@ class SlotWMPolicy(PreTrainedPolicy):
         self.text_encoder: FrozenTextEncoder | None = None
         if config.stage != "savi":
             self.text_encoder = FrozenTextEncoder(config.text_encoder)
-            self.world_model = LSlotFormer(config.world_model, config.savi.slot_dim, self.text_encoder.dim)
+            self.world_model = LSlotFormer(
+                config.world_model, config.savi.slot_dim, self.text_encoder.dim, config.savi.num_slots
+            )
         if config.stage == "action_decoder":
             action_dim = config.action_feature.shape[0] if config.action_feature else 2
             self.action_decoder = ActionDecoder(

@@ -24,6 +24,8 @@ VARIANTS = {
     "no_future": dict(num_future=0, use_instruction=True),
     "past_no_future": dict(num_past=2, num_future=0, use_instruction=True),
     "one_future": dict(num_future=1),
+    "slot_identity": dict(slot_identity=True),
+    "slot_group_identity": dict(grouping="slot", slot_identity=True),
 }
 
 
@@ -67,6 +69,14 @@ def test_transformer_variants_ignore_slot_order(name):
     assert torch.allclose(action, permuted, atol=1e-5)
 
 
+@pytest.mark.parametrize("name", ["slot_identity", "slot_group_identity"])
+def test_slot_identity_makes_the_slot_order_matter(name):
+    decoder = build(**VARIANTS[name]).eval()
+    slots, _ = inputs(decoder)
+    with torch.no_grad():
+        assert not torch.allclose(decoder(slots), decoder(slots[:, :, [2, 0, 1]]), atol=1e-4)
+
+
 @pytest.mark.parametrize("name", ["default", "slot_group", "mlp"])
 def test_frame_order_matters(name):
     decoder = build(**VARIANTS[name]).eval()
@@ -99,6 +109,7 @@ def test_slot_mask_lets_only_the_action_token_see_everything():
         (dict(architecture="mlp", grouping="slot"), "leave grouping='time'"),
         (dict(slot_mask=True, grouping="slot"), "slot_mask=True .* needs grouping='time'"),
         (dict(num_past=-1), "num_past must be >= 0"),
+        (dict(architecture="mlp", slot_identity=True), "mlp' flattens the slots in order"),
     ],
 )
 def test_bad_config_is_a_clear_error(overrides, message):

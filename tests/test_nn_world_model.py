@@ -7,11 +7,11 @@ from lerobot_slotwm.nn.lslotformer import LSlotFormer, WorldModelConfig, tempora
 SLOT_DIM, TEXT_DIM = 16, 8
 
 
-def tiny_model(seed: int = 0, **overrides) -> LSlotFormer:
+def tiny_model(seed: int = 0, num_slots: int | None = None, **overrides) -> LSlotFormer:
     torch.manual_seed(seed)
     sizes = dict(history=3, rollout=4, d_model=32, num_layers=2, num_heads=4, ff_dim=64)
     sizes.update(overrides)
-    return LSlotFormer(WorldModelConfig(**sizes), slot_dim=SLOT_DIM, text_dim=TEXT_DIM).eval()
+    return LSlotFormer(WorldModelConfig(**sizes), slot_dim=SLOT_DIM, text_dim=TEXT_DIM, num_slots=num_slots).eval()
 
 
 def inputs(batch_size: int = 2, num_frames: int = 3, num_slots: int = 4, seed: int = 1):
@@ -46,6 +46,21 @@ def test_equivariant_to_permuting_the_slots():
         predicted = model(history, text)
         predicted_permuted = model(history[:, :, permutation], text)
     assert torch.allclose(predicted_permuted, predicted[:, permutation], atol=1e-5)
+
+
+def test_slot_identity_makes_the_slot_order_matter():
+    """With a learned embedding per slot index, permuting the slots is no longer just permuting the output."""
+    model = tiny_model(num_slots=4, slot_identity=True)
+    history, text = inputs()
+    permutation = torch.tensor([2, 0, 3, 1])
+    with torch.no_grad():
+        predicted = model(history, text)
+        predicted_permuted = model(history[:, :, permutation], text)
+    assert not torch.allclose(predicted_permuted, predicted[:, permutation], atol=1e-4)
+    with pytest.raises(ValueError, match="built for 4 slots, got history with 3"):
+        model(history[:, :, :3], text)
+    with pytest.raises(ValueError, match="slot_identity=True needs num_slots"):
+        tiny_model(slot_identity=True)
 
 
 def test_depends_on_frame_order():

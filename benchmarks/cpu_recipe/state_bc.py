@@ -106,7 +106,7 @@ def main():
                 break
         successes += bool(info["is_success"])
     result = {
-        "dataset": str(args.dataset), "frames": len(x), "steps": args.steps, "no_state": args.no_state,
+        "dataset": str(args.dataset), "frames": len(x), "steps": args.steps, "hidden": args.hidden, "no_state": args.no_state,
         "final_mse": round(final_mse, 4), "episodes": args.episodes, "seed": args.seed,
         "success": successes / args.episodes,
     }

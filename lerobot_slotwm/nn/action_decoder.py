@@ -27,6 +27,9 @@ The paper's ablations (SPEC_models.md, section 3) map to ActionDecoderConfig fie
     0 / 1 / 5 / 10 / 20 future frames         num_future=0 (with use_instruction=True) / 1 / 5 / 10 / 20
     current + 5 past, no future               num_past=5, num_future=0, use_instruction=True
 
+Not in the paper: `slot_identity=True` adds a learned embedding of each slot's index to its tokens, for
+slots that have an order (a conditioned SAVi's; see WorldModelConfig.slot_identity).
+
 Choices the paper leaves open, made here: the instruction token is a Linear projection of the
 sentence embedding to the slot size; in "slot" grouping each slot's sequence runs over time, so it
 gets a learned time embedding (without one the transformer could not tell past from future), and
@@ -66,6 +69,8 @@ class ActionDecoderConfig:
     ff_dim: int = 128
     mlp_hidden_dim: int = 512
     mlp_num_blocks: int = 2
+    # Learned embedding of each slot's index added to its tokens (not in the paper: its slots have no order).
+    slot_identity: bool = False
 
     def __post_init__(self):
         if self.grouping not in GROUPINGS:
@@ -94,6 +99,11 @@ class ActionDecoderConfig:
             raise ValueError(
                 "ActionDecoderConfig.architecture='mlp' flattens all frames and slots, so it has no grouping: "
                 "leave grouping='time'"
+            )
+        if self.slot_identity and self.architecture == "mlp":
+            raise ValueError(
+                "ActionDecoderConfig.slot_identity=True: architecture='mlp' flattens the slots in order, so it "
+                "already knows each slot's index; leave slot_identity=False"
             )
         if self.slot_mask and (self.architecture == "mlp" or self.grouping != "time"):
             raise ValueError(
@@ -162,6 +172,8 @@ class ActionDecoder(nn.Module):
             self.text_in = nn.Linear(text_dim, slot_dim)
         if config.grouping == "slot":
             self.time_embedding = nn.Parameter(torch.randn(config.num_frames, slot_dim) * 0.02)
+        if config.slot_identity:
+            self.slot_embedding = nn.Parameter(torch.randn(num_slots, slot_dim) * 0.02)
         layer_args = dict(dropout=0.0, batch_first=True, norm_first=True)
         if config.architecture == "transformer":
             layer = nn.TransformerEncoderLayer(slot_dim, config.num_heads, config.ff_dim, **layer_args)
@@ -188,6 +200,8 @@ class ActionDecoder(nn.Module):
             return self.mlp(features)
 
         batch_size, num_frames, num_slots, slot_dim = slots.shape
+        if self.config.slot_identity:
+            slots = slots + self.slot_embedding[None, None]
         if self.config.grouping == "time":
             sequences = slots.reshape(batch_size * num_frames, num_slots, slot_dim)
         else:

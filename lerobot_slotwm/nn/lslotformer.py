@@ -10,6 +10,7 @@ function of the instruction to every slot token.)
 Two choices keep the model equivariant to the order of the slots (slots have no fixed order):
 positions are encoded over time only, the same for every slot of a frame, and attention is full
 (not causal). Positions are numbered backwards, newest frame = 0, as in SlotFormer.
+`slot_identity` gives that up on purpose, for slots that do have an order (see WorldModelConfig).
 """
 
 import math
@@ -32,6 +33,11 @@ class WorldModelConfig:
     num_heads: int = 8
     ff_dim: int = 1024
     dropout: float = 0.0
+    # Add a learned embedding of each slot's index to its tokens. Off in the paper, whose slots have no
+    # order. A conditioned SAVi gives slot i object i in the same order in every episode, and its slots
+    # need not say in their content which object they hold; the index then tells the model which slot
+    # is the block the instruction names.
+    slot_identity: bool = False
 
     def __post_init__(self):
         for name in ("history", "rollout", "d_model", "num_layers", "num_heads", "ff_dim"):
@@ -61,12 +67,17 @@ def slot_loss(predicted: Tensor, target: Tensor) -> Tensor:
 class LSlotFormer(nn.Module):
     """Slots of the last T frames + an instruction embedding -> the next frame's slots."""
 
-    def __init__(self, config: WorldModelConfig, slot_dim: int, text_dim: int):
+    def __init__(self, config: WorldModelConfig, slot_dim: int, text_dim: int, num_slots: int | None = None):
         super().__init__()
+        if config.slot_identity and num_slots is None:
+            raise ValueError("LSlotFormer with WorldModelConfig.slot_identity=True needs num_slots")
         self.config = config
         self.slot_dim = slot_dim
         self.text_dim = text_dim
+        self.num_slots = num_slots
         self.slot_in = nn.Linear(slot_dim, config.d_model)
+        if config.slot_identity:
+            self.slot_embedding = nn.Parameter(torch.randn(num_slots, config.d_model) * 0.02)
         self.text_in = nn.Linear(text_dim, config.d_model)
         layer = nn.TransformerDecoderLayer(
             config.d_model,
@@ -86,6 +97,8 @@ class LSlotFormer(nn.Module):
         batch_size, num_frames, num_slots, _ = history.shape
         positions = temporal_position_encoding(num_frames, self.config.d_model, device=history.device)
         tokens = self.slot_in(history) + positions[None, :, None, :].to(history.dtype)
+        if self.config.slot_identity:
+            tokens = tokens + self.slot_embedding[None, None]
         tokens = tokens.reshape(batch_size, num_frames * num_slots, self.config.d_model)
         context = self.text_in(text)[:, None, :]
         output = self.transformer(tokens, context)
@@ -122,6 +135,8 @@ class LSlotFormer(nn.Module):
             raise ValueError(
                 f"LSlotFormer expects history as (B, T, K, D={self.slot_dim}), got shape {tuple(history.shape)}"
             )
+        if self.num_slots is not None and history.shape[2] != self.num_slots:
+            raise ValueError(f"LSlotFormer was built for {self.num_slots} slots, got history with {history.shape[2]}")
         if history.shape[1] != self.config.history:
             raise ValueError(
                 f"LSlotFormer was built for a history of {self.config.history} frames "

@@ -67,6 +67,6 @@ def load_world_model_from(
             f"--text-encoder {name} gives {encoder.dim}-d embeddings, but the world model of {checkpoint} was "
             f"trained on {trained_dim}-d ones from {config.text_encoder!r}: pass a copy of that encoder"
         )
-    world_model = LSlotFormer(config.world_model, config.savi.slot_dim, encoder.dim)
+    world_model = LSlotFormer(config.world_model, config.savi.slot_dim, encoder.dim, config.savi.num_slots)
     world_model.load_state_dict(weights)
     return world_model.to(device).eval(), encoder
