@@ -50,6 +50,26 @@ class StatePolicy(nn.Module):
         return self.net(x)
 
 
+def fit(policy: nn.Module, x: torch.Tensor, y: torch.Tensor, rows: torch.Tensor, steps: int, desc: str) -> None:
+    """Regress y on x over the given rows: AdamW 1e-3, cosine to 0, batches of 256."""
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-3, weight_decay=1e-4)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, steps)
+    for _ in tqdm(range(steps), desc=desc, mininterval=10):
+        batch = rows[torch.randint(0, len(rows), (256,))]
+        loss = ((policy(x[batch]) - y[batch]) ** 2).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        schedule.step()
+
+
+def report(result: dict, out: Path | None) -> None:
+    print(json.dumps(result))
+    if out is not None:
+        with out.open("a") as file:
+            file.write(json.dumps(result) + "\n")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--dataset", type=Path, required=True, help="a LeRobotDataset folder written by slotwm-data collect")
@@ -73,16 +93,8 @@ def main():
     y = torch.from_numpy((actions - action_mean) / action_std)
 
     policy = StatePolicy(x.shape[1], args.hidden)
-    optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-3, weight_decay=1e-4)
-    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, args.steps)
     start = time.perf_counter()
-    for step in tqdm(range(args.steps), desc="train", mininterval=5):
-        batch = torch.randint(0, len(x), (256,))
-        loss = ((policy(x[batch]) - y[batch]) ** 2).mean()
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        schedule.step()
+    fit(policy, x, y, torch.arange(len(x)), args.steps, "train")
     train_s = time.perf_counter() - start
     with torch.no_grad():
         final_mse = float(((policy(x) - y) ** 2).mean())
@@ -110,10 +122,7 @@ def main():
         "final_mse": round(final_mse, 4), "episodes": args.episodes, "seed": args.seed,
         "success": successes / args.episodes,
     }
-    print(json.dumps(result))
-    if args.out is not None:
-        with args.out.open("a") as file:
-            file.write(json.dumps(result) + "\n")
+    report(result, args.out)
 
 
 if __name__ == "__main__":

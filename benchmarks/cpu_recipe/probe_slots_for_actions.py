@@ -1,0 +1,68 @@
+"""Do SAVi's slots carry what the oracle's actions depend on? Held-out action MSE of one MLP on three inputs.
+
+A diagnostic for the CPU recipe, beside `state_bc.py`: the same MLP, trained in memory on the frames of
+a slot dataset (`slotwm-data extract-slots` output, which carries the object locations too), on
+  locations  the simulator's exact object locations + effector state + instruction embedding,
+  slots      the current frame's slots (flattened in slot order) + effector state + instruction,
+  slots_only the slots + instruction (what the paper's 0-future decoder sees),
+scored on the last 10 % of episodes. If `slots` is as good as `locations`, the slots are not what holds
+the action decoder back.
+
+    python benchmarks/cpu_recipe/probe_slots_for_actions.py --dataset outputs/recipe2/data/slots
+"""
+
+import argparse
+import glob
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+from state_bc import StatePolicy, fit, report
+
+from lerobot_slotwm.nn.text_encoder import FrozenTextEncoder
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--dataset", type=Path, required=True, help="a slot dataset written by extract-slots")
+    parser.add_argument("--steps", type=int, default=8000)
+    parser.add_argument("--hidden", type=int, default=512)
+    parser.add_argument("--out", type=Path, default=None, help="append a JSON line with the results here")
+    args = parser.parse_args()
+
+    frames = pd.concat(pd.read_parquet(path) for path in sorted(glob.glob(str(args.dataset / "data/*/*.parquet"))))
+    tasks = pd.read_parquet(args.dataset / "meta/tasks.parquet")
+    task_of_index = {int(index): task for task, index in zip(tasks.index, tasks["task_index"], strict=True)}
+    text = FrozenTextEncoder("sentence-transformers/all-MiniLM-L6-v2")
+    instruction = text.encode([task_of_index[int(i)] for i in frames["task_index"]]).numpy()
+    slots = np.stack([np.stack(row).reshape(-1) for row in frames["observation.slots"]]).astype(np.float32)
+    locations = np.stack([np.stack(row).reshape(-1) for row in frames["observation.object_locations"]]).astype(np.float32)
+    state = np.stack(frames["observation.state"].to_numpy()).astype(np.float32)
+    actions = np.stack(frames["action"].to_numpy()).astype(np.float32)
+    episodes = frames["episode_index"].to_numpy()
+    held_out = episodes >= np.quantile(np.unique(episodes), 0.9)
+    inputs = {
+        "locations": np.concatenate([locations, state, instruction], axis=1),
+        "slots": np.concatenate([slots, state, instruction], axis=1),
+        "slots_only": np.concatenate([slots, instruction], axis=1),
+    }
+    action_mean, action_std = actions[~held_out].mean(0), actions[~held_out].std(0) + 1e-6
+    y = torch.from_numpy((actions - action_mean) / action_std)
+    results = {"dataset": str(args.dataset), "frames": len(y), "held_out_frames": int(held_out.sum()), "steps": args.steps}
+    for name, features in inputs.items():
+        torch.manual_seed(0)
+        mean, std = features[~held_out].mean(0), features[~held_out].std(0) + 1e-6
+        x = torch.from_numpy((features - mean) / std)
+        train = torch.from_numpy(np.flatnonzero(~held_out))
+        policy = StatePolicy(x.shape[1], args.hidden)
+        fit(policy, x, y, train, args.steps, name)
+        with torch.no_grad():
+            results[f"{name}_train_mse"] = round(float(((policy(x[~held_out]) - y[~held_out]) ** 2).mean()), 4)
+            results[f"{name}_held_out_mse"] = round(float(((policy(x[held_out]) - y[held_out]) ** 2).mean()), 4)
+        print(name, results[f"{name}_train_mse"], results[f"{name}_held_out_mse"])
+    report(results, args.out)
+
+
+if __name__ == "__main__":
+    main()
