@@ -130,7 +130,7 @@ def test_slots_that_are_exactly_the_objects_score_one():
     frames = np.zeros((2, *scene.shape, 3), dtype=np.uint8)
     episode = HeldOutEpisode(
         seed=0, instruction="", frames=frames, labels=labels, object_names=("a", "b"),
-        first_object_locations=np.zeros((2, 2), dtype=np.float32),
+        object_locations=np.zeros((2, 2, 2), dtype=np.float32),
     )  # fmt: skip
     masks = torch.nn.functional.one_hot(torch.from_numpy(labels), 3).permute(0, 3, 1, 2).float()  # slot k = label k
     scores = score_episode(episode, torch.zeros(2, 3, *scene.shape), masks)
@@ -141,6 +141,23 @@ def test_slots_that_are_exactly_the_objects_score_one():
     swapped[1] = masks[1][[0, 2, 1]]
     scores = score_episode(episode, torch.zeros(2, 3, *scene.shape), swapped)
     assert scores["fg_ari_per_frame"] == pytest.approx(1.0) and scores["fg_ari"] < 0.5
+    assert "location_error" not in scores  # no read-out given: a SAVi without the position loss
+
+
+def test_location_error_is_the_read_outs_distance_from_the_true_locations_per_frame():
+    locations = np.array([[[0.2, 0.3], [0.5, 0.5]], [[0.25, 0.3], [0.5, 0.6]]], dtype=np.float32)  # 2 frames, 2 objects
+    labels = np.zeros((2, 12, 18), dtype=np.int64)
+    episode = HeldOutEpisode(
+        seed=0, instruction="", frames=np.zeros((2, 12, 18, 3), dtype=np.uint8), labels=labels,
+        object_names=("a", "b"), object_locations=locations,
+    )  # fmt: skip
+    read_out = locations.copy()
+    read_out[1, 0] += [0.1, -0.3]  # the first slot drifts in the second frame
+    masks = torch.ones(2, 2, 12, 18) / 2
+    scores = score_episode(episode, torch.zeros(2, 3, 12, 18), masks, read_out)
+    assert scores["location_error_by_frame"] == pytest.approx([0.0, (0.1 + 0.3) / 4])
+    assert scores["location_error"] == pytest.approx(0.05)
+    assert episode.first_object_locations.tolist() == locations[0].tolist()
 
 
 # --- the CLI on tiny random checkpoints ---------------------------------------------------------------------------
@@ -179,13 +196,15 @@ def test_savi_report_runs_a_conditioned_savi_from_each_episodes_first_object_loc
     # The report's default block set has 4 blocks: 5 slots start from the blocks' and the pusher's locations, 1
     # (board, floor) is learned.
     torch.manual_seed(0)
-    conditioned = tiny_config("savi", tiny_t5, savi=tiny_savi(num_slots=6, num_conditioned_slots=5))
-    SlotWMPolicy(conditioned).save_pretrained(tmp_path / "conditioned_savi")
+    savi = tiny_savi(num_slots=6, num_conditioned_slots=5, position_loss_weight=1.0)
+    SlotWMPolicy(tiny_config("savi", tiny_t5, savi=savi)).save_pretrained(tmp_path / "conditioned_savi")
     out = tmp_path / "savi_quality"
     argv = ["savi", "--checkpoint", str(tmp_path / "conditioned_savi"), "--out", str(out), "--episodes", "1"]
     assert main([*argv, "--frames", "2", "--device", "cpu"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["num_slots"] == 6 and -1 <= metrics["fg_ari"] <= 1 and 0 < metrics["psnr"] < 60
+    # Its position read-out is scored against the simulator's locations, frame by frame.
+    assert len(metrics["location_error_by_frame"]) == 2 and metrics["location_error"] > 0
 
 
 @pytest.mark.parametrize("stage", ["world_model", "action_decoder"])

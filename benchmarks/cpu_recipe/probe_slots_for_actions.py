@@ -5,10 +5,13 @@ a slot dataset (`slotwm-data extract-slots` output, which carries the object loc
   locations  the simulator's exact object locations + effector state + instruction embedding,
   slots      the current frame's slots (flattened in slot order) + effector state + instruction,
   slots_only the slots + instruction (what the paper's 0-future decoder sees),
+  readout    (with --savi) the SAVi's own position read-out of each conditioned slot + effector state +
+             instruction: the locations as the slots hold them,
 scored on the last 10 % of episodes. If `slots` is as good as `locations`, the slots are not what holds
 the action decoder back.
 
-    python benchmarks/cpu_recipe/probe_slots_for_actions.py --dataset outputs/recipe2/data/slots
+    python benchmarks/cpu_recipe/probe_slots_for_actions.py --dataset outputs/recipe2/data/slots \
+        --savi outputs/recipe1/savi/checkpoints/last/pretrained_model
 """
 
 import argparse
@@ -18,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import torch
+from safetensors.torch import load_file
 from state_bc import StatePolicy, fit, report
 
 from lerobot_slotwm.nn.text_encoder import FrozenTextEncoder
@@ -26,6 +30,8 @@ from lerobot_slotwm.nn.text_encoder import FrozenTextEncoder
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--dataset", type=Path, required=True, help="a slot dataset written by extract-slots")
+    parser.add_argument("--savi", type=Path, default=None, help="the SAVi checkpoint that made the slots (adds 'readout')")
+    parser.add_argument("--inputs", nargs="+", default=None, help="only these inputs (default: all)")
     parser.add_argument("--steps", type=int, default=8000)
     parser.add_argument("--hidden", type=int, default=512)
     parser.add_argument("--out", type=Path, default=None, help="append a JSON line with the results here")
@@ -47,10 +53,23 @@ def main():
         "slots": np.concatenate([slots, state, instruction], axis=1),
         "slots_only": np.concatenate([slots, instruction], axis=1),
     }
+    if args.savi is not None:
+        weights = load_file(args.savi / "model.safetensors")
+        weight, bias = weights["savi.position_readout.weight"].numpy(), weights["savi.position_readout.bias"].numpy()
+        conditioned = locations.shape[1] // 2
+        per_slot = slots.reshape(len(slots), -1, weight.shape[1])[:, :conditioned]
+        readout = (per_slot @ weight.T + bias).reshape(len(slots), -1)
+        read_out_error = float(np.abs(readout - locations).mean())
+        print(f"read-out vs true locations: mean abs error {read_out_error:.4f}")
+        inputs["readout"] = np.concatenate([readout, state, instruction], axis=1)
     action_mean, action_std = actions[~held_out].mean(0), actions[~held_out].std(0) + 1e-6
     y = torch.from_numpy((actions - action_mean) / action_std)
     results = {"dataset": str(args.dataset), "frames": len(y), "held_out_frames": int(held_out.sum()), "steps": args.steps}
+    if args.savi is not None:
+        results["readout_abs_error"] = round(read_out_error, 4)
     for name, features in inputs.items():
+        if args.inputs is not None and name not in args.inputs:
+            continue
         torch.manual_seed(0)
         mean, std = features[~held_out].mean(0), features[~held_out].std(0) + 1e-6
         x = torch.from_numpy((features - mean) / std)

@@ -28,8 +28,13 @@ class HeldOutEpisode:
     # (T, H, W) int64: 0 for background, i + 1 for object_names[i]; None when not asked for.
     labels: np.ndarray | None
     object_names: tuple[str, ...]
-    # (num_blocks + 1, 2) float32: where the blocks and the pusher are in the first frame, what a conditioned SAVi starts from.
-    first_object_locations: np.ndarray
+    # (T, num_blocks + 1, 2) float32: where the blocks and the pusher are in each frame (env.object_locations()).
+    object_locations: np.ndarray
+
+    @property
+    def first_object_locations(self) -> np.ndarray:
+        """(num_blocks + 1, 2): what a conditioned SAVi starts from."""
+        return self.object_locations[0]
 
 
 class ObjectLabeller:
@@ -75,11 +80,11 @@ def render_episodes(
 def _render_episode(env, oracle, seed: int, num_frames: int, with_labels: bool) -> HeldOutEpisode:
     observation, _ = env.reset(seed=seed)
     oracle.reset()
-    first_object_locations = observation["object_locations"]
     labeller = None
-    frames, labels = [], []
+    frames, labels, object_locations = [], [], []
     for t in range(num_frames):
         frames.append(np.array(observation["rgb"], dtype=np.uint8))
+        object_locations.append(observation["object_locations"])
         if with_labels:
             body_ids, names_by_id = env.segmentation()
             labeller = labeller or ObjectLabeller(names_by_id)
@@ -92,5 +97,5 @@ def _render_episode(env, oracle, seed: int, num_frames: int, with_labels: bool) 
         frames=np.stack(frames),
         labels=np.stack(labels) if with_labels else None,
         object_names=labeller.object_names if labeller else (),
-        first_object_locations=first_object_locations,
+        object_locations=np.stack(object_locations).astype(np.float32),
     )

@@ -6,7 +6,10 @@ rendered at SAVi's image size (so no resizing is needed):
 
 - FG-ARI and mBO over the whole episode (a slot must keep its object over time) and per frame (averaged over the
   frames): a gap between the two means slots swap objects during the episode;
-- PSNR and SSIM of the reconstructions against the frames.
+- PSNR and SSIM of the reconstructions against the frames;
+- for a SAVi trained with a position read-out (`position_loss_weight` > 0), how far each conditioned slot's read-out
+  is from its object's true location ((row, column) / image size, mean absolute error), overall and for each frame
+  index: a slot that loses its object shows as an error that grows with time.
 
 Writes metrics.json (per episode and the means over episodes), slots.png (a few frames of the first episode: frame,
 reconstruction, true segmentation, slot segmentation and what each slot covers) and slots.gif (the same, every frame).
@@ -53,8 +56,8 @@ def savi_report(
     scenes = render_episodes(task, blocks, config.savi.image_size, seeds, num_frames)
     per_episode = []
     for episode in tqdm(scenes, total=episodes, desc="savi quality", unit="episode"):
-        reconstruction, masks = run_savi(savi, episode.frames, episode.first_object_locations, device)
-        per_episode.append(score_episode(episode, reconstruction, masks))
+        reconstruction, masks, read_out = run_savi(savi, episode.frames, episode.first_object_locations, device)
+        per_episode.append(score_episode(episode, reconstruction, masks, read_out))
         if len(per_episode) == 1:
             write_pictures(out_dir, episode, reconstruction, masks, picture_rows)
     metrics = {
@@ -71,33 +74,47 @@ def savi_report(
         **{score: _mean([episode[score] for episode in per_episode]) for score in SCORES},
         "per_episode": per_episode,
     }
+    if "location_error" in per_episode[0]:
+        metrics["location_error"] = _mean([episode["location_error"] for episode in per_episode])
+        by_frame = np.mean([episode["location_error_by_frame"] for episode in per_episode], axis=0)
+        metrics["location_error_by_frame"] = [float(error) for error in by_frame]
     write_json(out_dir / METRICS_FILE, metrics)
     return metrics
 
 
 @torch.no_grad()
-def run_savi(savi: SAVi, frames: np.ndarray, first_object_locations: np.ndarray, device: str) -> tuple[Tensor, Tensor]:
-    """uint8 frames (T, H, W, 3) -> reconstructions (T, 3, H, W) in [0, 1] and slot masks (T, K, H, W), on the CPU.
+def run_savi(
+    savi: SAVi, frames: np.ndarray, first_object_locations: np.ndarray, device: str
+) -> tuple[Tensor, Tensor, np.ndarray | None]:
+    """uint8 frames (T, H, W, 3) -> reconstructions (T, 3, H, W) in [0, 1], slot masks (T, K, H, W) and, for a SAVi
+    with a position read-out, the conditioned slots' read-out locations (T, num_conditioned_slots, 2), on the CPU.
 
     A conditioned SAVi starts from `first_object_locations` (num_blocks + 1, 2); an unconditional one ignores them."""
     state = savi.initial_state(1, conditioning(savi, first_object_locations, device))
-    reconstructions, masks = [], []
+    num_conditioned = savi.config.num_conditioned_slots
+    has_read_out = hasattr(savi, "position_readout")
+    reconstructions, masks, read_outs = [], [], []
     for frame in frames:
         image = torch.from_numpy(frame).to(device).permute(2, 0, 1).float() / 255 * 2 - 1
         slots, _, state = savi.step(image[None], state)
         reconstruction, frame_masks = savi.decode(slots)
         reconstructions.append(((reconstruction[0] + 1) / 2).clamp(0, 1).cpu())
         masks.append(frame_masks[0, :, 0].cpu())
-    return torch.stack(reconstructions), torch.stack(masks)
+        if has_read_out:
+            read_outs.append(savi.position_readout(slots[0, :num_conditioned]).cpu().numpy())
+    read_out = np.stack(read_outs) if has_read_out else None
+    return torch.stack(reconstructions), torch.stack(masks), read_out
 
 
-def score_episode(episode: HeldOutEpisode, reconstruction: Tensor, masks: Tensor) -> dict:
+def score_episode(
+    episode: HeldOutEpisode, reconstruction: Tensor, masks: Tensor, read_out: np.ndarray | None = None
+) -> dict:
     slot_labels = masks.argmax(dim=1).numpy()
     true_labels = episode.labels
     foreground = true_labels > 0
     frames = torch.from_numpy(episode.frames).permute(0, 3, 1, 2).float() / 255
     frame_pairs = list(zip(true_labels, slot_labels, foreground, strict=True))
-    return {
+    scores = {
         "seed": episode.seed,
         "instruction": episode.instruction,
         "fg_ari": fg_ari(true_labels, slot_labels, foreground),
@@ -107,6 +124,11 @@ def score_episode(episode: HeldOutEpisode, reconstruction: Tensor, masks: Tensor
         "psnr": float(psnr(reconstruction, frames).mean()),
         "ssim": float(ssim(reconstruction, frames).mean()),
     }
+    if read_out is not None:
+        error_by_frame = np.abs(read_out - episode.object_locations[:, : read_out.shape[1]]).mean(axis=(1, 2))
+        scores["location_error"] = float(error_by_frame.mean())
+        scores["location_error_by_frame"] = [float(error) for error in error_by_frame]
+    return scores
 
 
 def write_pictures(out_dir: Path, episode: HeldOutEpisode, reconstruction: Tensor, masks: Tensor, rows: int) -> None:
