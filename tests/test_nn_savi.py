@@ -242,3 +242,11 @@ def test_position_loss_falls_with_the_reconstruction_when_overfitting_a_tiny_bat
     assert out["position_error"].shape == out["recon_error"].shape == (2, 3)
     assert losses[-1] < 0.5 * losses[0], losses  # 0.19-0.38 over torch seeds 0-3
     assert position_errors[-1] < 0.3 * position_errors[0], position_errors  # 0.04-0.14
+    # read_locations is the read-out the loss trained: its error on the slots is the loss's position error.
+    with torch.no_grad():
+        out = model(video, positions)
+    read_error = (model.read_locations(out["slots"]) - positions).pow(2).mean(dim=(2, 3))
+    assert torch.allclose(read_error, out["position_error"])
+    assert model.read_locations(out["slots"][0, 0]).shape == (2, 2)
+    with pytest.raises(ValueError, match="read_locations needs a SAVi trained with SAViConfig.position_loss_weight"):
+        SAVi(tiny_config(num_conditioned_slots=2)).read_locations(out["slots"])

@@ -21,7 +21,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import torch
-from safetensors.torch import load_file
 from state_bc import StatePolicy, fit, report
 
 from lerobot_slotwm.nn.text_encoder import FrozenTextEncoder
@@ -54,11 +53,15 @@ def main():
         "slots_only": np.concatenate([slots, instruction], axis=1),
     }
     if args.savi is not None:
-        weights = load_file(args.savi / "model.safetensors")
-        weight, bias = weights["savi.position_readout.weight"].numpy(), weights["savi.position_readout.bias"].numpy()
-        conditioned = locations.shape[1] // 2
-        per_slot = slots.reshape(len(slots), -1, weight.shape[1])[:, :conditioned]
-        readout = (per_slot @ weight.T + bias).reshape(len(slots), -1)
+        # Imported after reading the parquet files: it imports lerobot.datasets, whose pandas extension dtype
+        # makes pd.concat of these array columns fail.
+        from lerobot_slotwm.quality.checkpoints import load_savi_from, read_stage_checkpoint
+
+        config, weights = read_stage_checkpoint(str(args.savi))
+        savi = load_savi_from(config, weights, "cpu")
+        per_slot = torch.from_numpy(slots.reshape(len(slots), config.savi.num_slots, config.savi.slot_dim))
+        with torch.no_grad():
+            readout = savi.read_locations(per_slot).reshape(len(slots), -1).numpy()
         read_out_error = float(np.abs(readout - locations).mean())
         print(f"read-out vs true locations: mean abs error {read_out_error:.4f}")
         inputs["readout"] = np.concatenate([readout, state, instruction], axis=1)

@@ -442,12 +442,19 @@ class SAVi(nn.Module):
         frame_loss = recon_error
         out = {"slots": slots, "attention": attention, "recon": reconstruction, "masks": masks, "recon_error": recon_error}
         if config.position_loss_weight:
-            read_out = self.position_readout(slots[:, :, : config.num_conditioned_slots])
+            read_out = self.read_locations(slots)
             out["position_error"] = (read_out - positions).pow(2).mean(dim=(2, 3))
             frame_loss = frame_loss + config.position_loss_weight * out["position_error"]
         out["frame_loss"] = frame_loss
         out["loss"] = frame_loss.mean()
         return out
+
+    def read_locations(self, slots: Tensor) -> Tensor:
+        """Slots (..., K, D) -> where the conditioned slots say their objects are, (..., num_conditioned_slots, 2):
+        the linear read-out the position loss trains (only a SAVi with position_loss_weight > 0 has one)."""
+        if not self.config.position_loss_weight:
+            raise ValueError("SAVi.read_locations needs a SAVi trained with SAViConfig.position_loss_weight > 0")
+        return self.position_readout(slots[..., : self.config.num_conditioned_slots, :])
 
     def _encode_with_attention(self, video: Tensor, positions: Tensor | None) -> tuple[Tensor, Tensor]:
         self._check_images(video, "video", expected_ndim=5)

@@ -91,8 +91,7 @@ def run_savi(
 
     A conditioned SAVi starts from `first_object_locations` (num_blocks + 1, 2); an unconditional one ignores them."""
     state = savi.initial_state(1, conditioning(savi, first_object_locations, device))
-    num_conditioned = savi.config.num_conditioned_slots
-    has_read_out = hasattr(savi, "position_readout")
+    has_read_out = bool(savi.config.position_loss_weight)
     reconstructions, masks, read_outs = [], [], []
     for frame in frames:
         image = torch.from_numpy(frame).to(device).permute(2, 0, 1).float() / 255 * 2 - 1
@@ -101,7 +100,7 @@ def run_savi(
         reconstructions.append(((reconstruction[0] + 1) / 2).clamp(0, 1).cpu())
         masks.append(frame_masks[0, :, 0].cpu())
         if has_read_out:
-            read_outs.append(savi.position_readout(slots[0, :num_conditioned]).cpu().numpy())
+            read_outs.append(savi.read_locations(slots[0]).cpu().numpy())
     read_out = np.stack(read_outs) if has_read_out else None
     return torch.stack(reconstructions), torch.stack(masks), read_out
 
