@@ -11,7 +11,7 @@ STAMP := $(VENV)/.installed
 # torch 10-40x slower (benchmarks/RESULTS_speed.md).
 export OMP_WAIT_POLICY := PASSIVE
 
-.PHONY: install test demo reproduce clean
+.PHONY: install lint test demo reproduce clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || { test -n "$(PYTHON312)" || { echo "error: python3.12 not found (lerobot 0.6.1 needs Python >= 3.12)"; exit 1; }; \
@@ -22,7 +22,12 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-test: $(STAMP)
+# Style first (seconds): pyproject.toml's [tool.ruff] rules and formatting; `ruff format .` fixes the latter.
+lint: $(STAMP)
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+
+test: lint
 	HF_HUB_OFFLINE=1 $(PY) -m pytest -q tests
 
 demo: $(STAMP)

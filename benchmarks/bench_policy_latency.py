@@ -133,7 +133,7 @@ def slotwm_config(stage, sizes, text_encoder, init_from=None) -> SlotWMConfig:
 
 
 def object_locations(savi: SAViConfig, *leading: int) -> dict[str, Tensor]:
-    """A conditioned SAVi's extra input, (*leading, num_conditioned_slots, 2) random (row, column) in [0, 1]; else {}."""
+    """A conditioned SAVi's extra input: (*leading, num_conditioned_slots, 2) random (row, column); else {}."""
     if not savi.num_conditioned_slots:
         return {}
     return {OBJECT_LOCATIONS_KEY: torch.rand(*leading, savi.num_conditioned_slots, 2)}

@@ -67,37 +67,28 @@ def time_resets(env: LanguageTableEnv, resets: int) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=200, help="timed env steps per size")
     parser.add_argument("--sizes", type=parse_size, nargs="+", default=[parse_size(s) for s in DEFAULT_SIZES])
     parser.add_argument("--task", default="block2block")
     parser.add_argument("--blocks", default="4")
     args = parser.parse_args()
 
-    numpy_images = (
-        "yes" if pybullet.isNumpyEnabled() else "no (images come back as tuples: ~4 ms slower at 180x320)"
-    )
+    numpy_images = "yes" if pybullet.isNumpyEnabled() else "no (images come back as tuples: ~4 ms slower at 180x320)"
     print(
-        f"task {args.task}, blocks {args.blocks}, {args.steps} steps per size; PyBullet built with numpy: {numpy_images}"
+        f"task {args.task}, blocks {args.blocks}, {args.steps} steps per size; "
+        f"PyBullet built with numpy: {numpy_images}"
     )
-    print(
-        f"{'size':>9} {'CPU ms/step':>12} {'steps/s (CPU)':>14} {'wall ms/step':>13} {'steps/s (wall)':>15}"
-    )
+    print(f"{'size':>9} {'CPU ms/step':>12} {'steps/s (CPU)':>14} {'wall ms/step':>13} {'steps/s (wall)':>15}")
     for height, width in args.sizes:
         env = LanguageTableEnv(task=args.task, blocks=args.blocks, render_height=height, render_width=width)
         cpu, wall = time_steps(env, args.steps, seed=0)
-        print(
-            f"{height:>4}x{width:<4} {cpu * 1e3:>12.1f} {1 / cpu:>14.1f} {wall * 1e3:>13.1f} {1 / wall:>15.1f}"
-        )
+        print(f"{height:>4}x{width:<4} {cpu * 1e3:>12.1f} {1 / cpu:>14.1f} {wall * 1e3:>13.1f} {1 / wall:>15.1f}")
         env.close()
 
     env = LanguageTableEnv(task=args.task, blocks=args.blocks)
     print(f"physics only (IK + 24 sub-steps): {time_physics_only(env, args.steps) * 1e3:.1f} ms CPU per step")
-    print(
-        f"reset (layout, 300 settling sub-steps, goal, first image): {time_resets(env, 20) * 1e3:.0f} ms CPU"
-    )
+    print(f"reset (layout, 300 settling sub-steps, goal, first image): {time_resets(env, 20) * 1e3:.0f} ms CPU")
     env.close()
 
 

@@ -103,7 +103,7 @@ class Layout:
         return self.out / "eval" / row / column
 
     def baseline_plan(self, row: str) -> Path:
-        """The steps a baseline trains for, worked out from its probe (outside train_dir: that is cleared on a retry)."""
+        """The steps a baseline trains for, worked out from its probe (outside train_dir, which a retry clears)."""
         return self.out / "baselines" / f"{row}_steps.json"
 
     def latency(self, row: str) -> Path:
@@ -497,7 +497,9 @@ def draw_success_vs_threshold(layout: Layout, path: Path) -> None:
     draw.rectangle((left, top, left + plot_width, top + plot_height), outline="black")  # over the grid lines
 
     series = [(ROWS[row], PLOT_COLOURS[row], _row_points(layout, row, thresholds), False) for row in ROWS]
-    paper_points = [(threshold, PAPER["ours"][column]) for threshold, column in zip(thresholds, THRESHOLD_COLUMNS)]
+    paper_points = [
+        (threshold, PAPER["ours"][column]) for threshold, column in zip(thresholds, THRESHOLD_COLUMNS, strict=True)
+    ]
     series.append(("ours in the paper", PAPER_COLOUR, paper_points, True))
     legend_x, legend_y = left + plot_width + 20, top
     for label, colour, points, dashed in series:

@@ -4,8 +4,8 @@ Attempt number i runs with seed `--seed + i`, in one of `--workers` simulator pr
 back in order, so the dataset does not depend on the number of workers (up to float rounding). Every frame carries its
 episode's seed (`episode_seed`): `rollout.run_oracle_episode(env, ScriptedOracle(env), seed, action_noise)` replays it.
 `--action-noise` makes the env execute noisy actions while the recorded actions stay the oracle's, so that
-behaviour cloning sees how to recover from states off the oracle's path. Every
-frame also carries where each block and the pusher are in the image (`observation.object_locations`), for a conditioned SAVi.
+behaviour cloning sees how to recover from states off the oracle's path. Every frame also carries where each
+block and the pusher are in the image (`observation.object_locations`), for a conditioned SAVi.
 Runs with different `--seed` values share episodes unless the seeds are further apart than the number
 of attempts.
 """
@@ -56,8 +56,8 @@ def collect(
     """Record `episodes` oracle demos (successful ones only unless `keep_failures`).
 
     `action_noise` (metres) perturbs the executed actions, not the recorded ones (see
-    `rollout.run_oracle_episode`). Returns {"episodes": written, "attempts": simulated}. Stops with a warning, keeping what it has,
-    after ATTEMPTS_PER_EPISODE * `episodes` attempts.
+    `rollout.run_oracle_episode`). Returns {"episodes": written, "attempts": simulated}. Stops with a warning,
+    keeping what it has, after ATTEMPTS_PER_EPISODE * `episodes` attempts.
     """
     check_task_and_blocks(task, blocks)
     if episodes < 1 or max_steps < 1 or min(image_size) < 1 or seed < 0:

@@ -50,13 +50,16 @@ def extract_slots(
     savi.to(device)
     source = LeRobotDataset(source_repo_id, root=source_root)
     if image_key not in source.meta.features:
-        raise ValueError(f"{source.root}: the dataset has no {image_key!r} feature (it has {sorted(source.meta.features)})")
+        raise ValueError(
+            f"{source.root}: the dataset has no {image_key!r} feature (it has {sorted(source.meta.features)})"
+        )
     height, width = source.meta.features[image_key]["shape"][:2]
     size = savi.config.image_size
     if (height, width) != (size, size):
         raise ValueError(
             f"{source.root}: {image_key!r} is {height}x{width}, but the SAVi of {savi_checkpoint} was trained on "
-            f"{size}x{size} frames; make the dataset at that size (`slotwm-data collect/convert --image-size {size} {size}`)"
+            f"{size}x{size} frames; make the dataset at that size "
+            f"(`slotwm-data collect/convert --image-size {size} {size}`)"
         )
     if source.meta.fps != FPS:
         raise ValueError(f"{source.root}: fps is {source.meta.fps}, Language-Table datasets are {FPS} fps")

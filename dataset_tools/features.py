@@ -39,5 +39,9 @@ def language_table_features(
     if with_episode_seed:
         features[EPISODE_SEED_KEY] = {"dtype": "int64", "shape": (1,), "names": None}
     if num_objects:
-        features[OBJECT_LOCATIONS_KEY] = {"dtype": "float32", "shape": (num_objects, 2), "names": ["object", "row_column"]}
+        features[OBJECT_LOCATIONS_KEY] = {
+            "dtype": "float32",
+            "shape": (num_objects, 2),
+            "names": ["object", "row_column"],
+        }
     return features

@@ -1,1 +1,3 @@
-import lerobot_slotwm.configuration_slotwm, lerobot_slotwm.env_config  # noqa: E401, F401  (registers slotwm and language_table with LeRobot)
+# Importing these registers the `slotwm` policy and the `language_table` env with LeRobot.
+import lerobot_slotwm.configuration_slotwm  # noqa: F401
+import lerobot_slotwm.env_config  # noqa: F401

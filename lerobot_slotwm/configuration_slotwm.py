@@ -50,8 +50,8 @@ class SlotWMConfig(PreTrainedConfig):
         image_key: the camera feature SAVi reads (dataset and env).
         slots_key: the per-frame slots feature of a slots dataset (K x D float32).
         object_locations_key: the per-frame image positions of the blocks and the pusher ((row, column) in [0, 1],
-            one row per object) that a conditioned SAVi (`--policy.savi.num_conditioned_slots`) starts from: `slotwm-data collect`
-            records them and our env returns them; Google's recordings do not have them.
+            one row per object) that a conditioned SAVi (`--policy.savi.num_conditioned_slots`) starts from:
+            `slotwm-data collect` records them and our env returns them; Google's recordings do not have them.
         text_encoder: Hugging Face sentence encoder by name or local folder (frozen; not stored in checkpoints).
         savi, world_model, action_decoder: the three models' sizes and variants.
         optimizer_lr, optimizer_grad_clip_norm, scheduler_warmup_fraction: override the current stage's values of
@@ -175,7 +175,8 @@ class SlotWMConfig(PreTrainedConfig):
             if tuple(slots.shape) != self.slots_shape:
                 raise ValueError(
                     f"The dataset's {self.slots_key!r} is {tuple(slots.shape)}, but this policy's SAVi makes "
-                    f"{self.slots_shape} (num_slots, slot_dim): extract the slots with the SAVi given in --policy.init_from"
+                    f"{self.slots_shape} (num_slots, slot_dim): "
+                    "extract the slots with the SAVi given in --policy.init_from"
                 )
             self.input_features = {
                 **features,
@@ -186,14 +187,16 @@ class SlotWMConfig(PreTrainedConfig):
             positions = features.get(self.object_locations_key)
             if positions is None:
                 raise ValueError(
-                    f"--policy.savi.num_conditioned_slots={num_conditioned} starts SAVi from the objects' image positions, "
-                    f"but the dataset has no {self.object_locations_key!r} (only `slotwm-data collect` records it); "
+                    f"--policy.savi.num_conditioned_slots={num_conditioned} starts SAVi from the objects' image "
+                    f"positions, but the dataset has no {self.object_locations_key!r} "
+                    "(only `slotwm-data collect` records it); "
                     f"use --policy.savi.num_conditioned_slots=0 for datasets without it"
                 )
             if tuple(positions.shape) != (num_conditioned, 2):
                 raise ValueError(
                     f"The dataset's {self.object_locations_key!r} is {tuple(positions.shape)} (objects, 2), but "
-                    f"--policy.savi.num_conditioned_slots={num_conditioned}: set it to the number of objects (blocks + 1 for the pusher)"
+                    f"--policy.savi.num_conditioned_slots={num_conditioned}: "
+                    "set it to the number of objects (blocks + 1 for the pusher)"
                 )
         if self.output_features and "action" not in self.output_features:
             raise ValueError(f"The dataset has no 'action' feature (outputs: {sorted(self.output_features)})")

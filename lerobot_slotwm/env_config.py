@@ -5,10 +5,11 @@
 
 LeRobot sees the env through `pixels={"rgb": HWC uint8}` and `agent_pos` (effector xy + effector target xy), which
 its `preprocess_observation` turns into `observation.images.rgb` and `observation.state`, and `object_locations`
-(where each block and the pusher are in the image), which it passes on as `observation.object_locations` (a conditioned SAVi starts
-from the first frame's; LeRobot's own policies ignore it unless trained on it). The simulator's other keys
-(the SPEC's `rgb`, `instruction`, ...) are filtered out here: LeRobot would otherwise pass them on to the policy as
-float tensors. The instruction reaches the policy as the `task` string (lerobot-eval reads `task_description`).
+(where each block and the pusher are in the image), which it passes on as `observation.object_locations` (a
+conditioned SAVi starts from the first frame's; LeRobot's own policies ignore it unless trained on it). The
+simulator's other keys (the SPEC's `rgb`, `instruction`, ...) are filtered out here: LeRobot would otherwise pass
+them on to the policy as float tensors. The instruction reaches the policy as the `task` string (lerobot-eval
+reads `task_description`).
 """
 
 from __future__ import annotations
@@ -69,13 +70,19 @@ class LanguageTableEnvConfig(EnvConfig):
 
     def __post_init__(self):
         if self.task not in FAMILIES:
-            raise ValueError(f"--env.task={self.task!r} is not a Language-Table task family; choose one of {list(FAMILIES)}")
+            raise ValueError(
+                f"--env.task={self.task!r} is not a Language-Table task family; choose one of {list(FAMILIES)}"
+            )
         if self.blocks not in BLOCK_SETS:
             raise ValueError(f"--env.blocks={self.blocks!r} is not a block set; choose one of {list(BLOCK_SETS)}")
         if self.fps != 10:
-            raise ValueError(f"--env.fps={self.fps}: the simulator is controlled at 10 Hz (24 physics sub-steps per step)")
+            raise ValueError(
+                f"--env.fps={self.fps}: the simulator is controlled at 10 Hz (24 physics sub-steps per step)"
+            )
         self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(4,))
-        self.features["object_locations"] = PolicyFeature(type=FeatureType.STATE, shape=(len(BLOCK_SETS[self.blocks]) + 1, 2))
+        self.features["object_locations"] = PolicyFeature(
+            type=FeatureType.STATE, shape=(len(BLOCK_SETS[self.blocks]) + 1, 2)
+        )
         self.features["pixels/rgb"] = PolicyFeature(
             type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
         )

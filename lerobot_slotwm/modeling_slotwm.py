@@ -35,8 +35,11 @@ WEIGHTS_NAME = "model.safetensors"
 _loading_pretrained = contextvars.ContextVar("slotwm_loading_pretrained", default=False)
 
 # The modules each stage's checkpoint holds, in training order.
-STAGE_MODULES = {"savi": ("savi",), "world_model": ("savi", "world_model"),
-                 "action_decoder": ("savi", "world_model", "action_decoder")}
+STAGE_MODULES = {
+    "savi": ("savi",),
+    "world_model": ("savi", "world_model"),
+    "action_decoder": ("savi", "world_model", "action_decoder"),
+}
 
 
 class SlotWMPolicy(PreTrainedPolicy):
@@ -116,7 +119,9 @@ class SlotWMPolicy(PreTrainedPolicy):
             if getattr(getattr(self.config, sub), name) != value
         ]
         if "world_model" in needed and previous.text_encoder != self.config.text_encoder:
-            mismatches.append(f"--policy.text_encoder={previous.text_encoder!r} (checkpoint) vs {self.config.text_encoder!r}")
+            mismatches.append(
+                f"--policy.text_encoder={previous.text_encoder!r} (checkpoint) vs {self.config.text_encoder!r}"
+            )
         if mismatches:
             raise ValueError(
                 f"--policy.init_from={init_from} was trained with other sizes than this config; pass the "
@@ -204,7 +209,8 @@ class SlotWMPolicy(PreTrainedPolicy):
         key = self.config.object_locations_key
         if key not in batch:
             raise ValueError(
-                f"This policy's SAVi starts from the objects' image positions in the first frame, but the observation has no "
+                "This policy's SAVi starts from the objects' image positions in the first frame, "
+                f"but the observation has no "
                 f"{key!r} (it has {sorted(batch)}); evaluate it in an env that returns them (--env.type=language_table)"
             )
         return batch[key]
@@ -221,7 +227,7 @@ class SlotWMPolicy(PreTrainedPolicy):
         """Slots of the last `history` frames (B, T, K, D) -> action (B, action_dim), through the world model."""
         config = self.config.action_decoder
         text = self._embed(instructions)
-        frames = [history[:, history.shape[1] - 1 - config.num_past:]]
+        frames = [history[:, history.shape[1] - 1 - config.num_past :]]
         if config.num_future > 0:
             with torch.no_grad():
                 frames.append(self.world_model.rollout(history, text, config.num_future))
@@ -248,7 +254,7 @@ def read_checkpoint(checkpoint: str) -> tuple[SlotWMConfig, dict[str, Tensor]]:
 def module_state(state: dict[str, Tensor], module: str) -> dict[str, Tensor]:
     """The weights of one of the policy's modules ("savi", "world_model", ...) out of a whole checkpoint."""
     prefix = f"{module}."
-    return {key[len(prefix):]: value for key, value in state.items() if key.startswith(prefix)}
+    return {key[len(prefix) :]: value for key, value in state.items() if key.startswith(prefix)}
 
 
 def load_savi(checkpoint: str) -> tuple[SAVi, SlotWMConfig]:

@@ -3,7 +3,6 @@ import torch
 
 from lerobot_slotwm.nn.action_decoder import ActionDecoder, ActionDecoderConfig, self_only_attention_mask
 
-
 SLOT_DIM, TEXT_DIM, ACTION_DIM, NUM_SLOTS = 16, 8, 2, 3
 TINY = dict(num_heads=4, ff_dim=32, mlp_hidden_dim=32, num_future=3)
 

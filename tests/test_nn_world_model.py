@@ -3,7 +3,6 @@ import torch
 
 from lerobot_slotwm.nn.lslotformer import LSlotFormer, WorldModelConfig, temporal_position_encoding
 
-
 SLOT_DIM, TEXT_DIM = 16, 8
 
 

@@ -76,7 +76,9 @@ def test_three_stages_train_with_lerobot_train_and_the_result_runs_in_lerobot_ev
     assert slots[0]["task"] == demos[0]["task"]
 
     text = f"--policy.text_encoder={tiny_t5}"
-    world_model = train("world_model", slots_root, tmp_path / "wm", text, f"--policy.init_from={savi}", *TINY_WORLD_MODEL)
+    world_model = train(
+        "world_model", slots_root, tmp_path / "wm", text, f"--policy.init_from={savi}", *TINY_WORLD_MODEL
+    )
     policy = train("action_decoder", slots_root, tmp_path / "ad", text, f"--policy.init_from={world_model}",
                    *TINY_WORLD_MODEL, *TINY_DECODER)  # fmt: skip
 

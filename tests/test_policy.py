@@ -3,7 +3,6 @@
 import pytest
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
-
 from tiny_models import HISTORY, ROLLOUT, SIZE, SLOT_DIM, SLOTS, tiny_savi, tiny_slotwm_config
 
 from lerobot_slotwm.configuration_slotwm import SlotWMConfig
@@ -144,7 +143,9 @@ def test_init_from_a_checkpoint_of_the_wrong_stage_is_refused(stage_checkpoints,
 def test_init_from_a_checkpoint_with_other_slot_sizes_is_refused(stage_checkpoints, tiny_t5):
     root, _, _ = stage_checkpoints
     features = {"observation.slots": PolicyFeature(type=FeatureType.STATE, shape=(4, SLOT_DIM))}
-    config = make_config("world_model", tiny_t5, init_from=root / "savi", savi=tiny_savi(num_slots=4), features=features)
+    config = make_config(
+        "world_model", tiny_t5, init_from=root / "savi", savi=tiny_savi(num_slots=4), features=features
+    )
     with pytest.raises(ValueError, match=r"--policy.savi.num_slots=3 \(checkpoint\) vs 4"):
         SlotWMPolicy(config)
 
@@ -211,8 +212,9 @@ def test_conditioned_policy_starts_from_the_first_frames_object_locations(condit
     def act(first_positions, later_positions):
         policy.reset()
         return [
-            policy.select_action({"observation.images.rgb": frame, "observation.object_locations": positions,
-                                  "task": INSTRUCTIONS[:1]})  # fmt: skip
+            policy.select_action(
+                {"observation.images.rgb": frame, "observation.object_locations": positions, "task": INSTRUCTIONS[:1]}
+            )  # fmt: skip
             for frame, positions in zip(frames, (first_positions, later_positions), strict=True)
         ]
 

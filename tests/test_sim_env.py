@@ -117,13 +117,9 @@ def test_reset_leaves_objects_at_rest_on_the_floor(small_env):
             # The mesh bottom sits on the floor plus PyBullet's 1 mm hull margin.
             assert position[2] == pytest.approx(scene.LanguageTableScene.rest_height(name) + 0.001, abs=0.001)
             assert np.abs(euler[:2]).max() < 0.02
-            assert np.all(position[:2] > tasks.RESET_MIN_XY - 0.03) and np.all(
-                position[:2] < tasks.RESET_MAX_XY + 0.03
-            )
+            assert np.all(position[:2] > tasks.RESET_MIN_XY - 0.03) and np.all(position[:2] < tasks.RESET_MAX_XY + 0.03)
             assert np.linalg.norm(positions[name] - effector) > 0.04
-        assert np.all(effector >= tasks.RESET_MIN_XY - 0.002) and np.all(
-            effector <= tasks.RESET_MAX_XY + 0.002
-        )
+        assert np.all(effector >= tasks.RESET_MIN_XY - 0.002) and np.all(effector <= tasks.RESET_MAX_XY + 0.002)
         # At rest: another 0.1 s of physics moves nothing (contact jitter aside, which shows in velocities).
         small_env.scene.step_physics(scene.SUBSTEPS_PER_CONTROL_STEP)
         for name, xy in small_env.object_positions().items():
@@ -265,9 +261,7 @@ def test_bad_reset_options_are_named(small_env):
     with pytest.raises(ValueError, match=r"unknown objects \['purple_moon'\]; valid names"):
         small_env.reset(seed=0, options={"layout": layout(purple_moon=(0.3, 0.0, 0.0))})
     with pytest.raises(ValueError, match=r"lacks \['yellow_pentagon'\]"):
-        small_env.reset(
-            seed=0, options={"layout": {k: v for k, v in layout().items() if k != "yellow_pentagon"}}
-        )
+        small_env.reset(seed=0, options={"layout": {k: v for k, v in layout().items() if k != "yellow_pentagon"}})
     with pytest.raises(ValueError, match=r"\['red_moon'\] must be"):
         small_env.reset(seed=0, options={"layout": layout(red_moon=(0.3,))})
 

@@ -22,7 +22,7 @@ def spread_out(world, yaw=0.0):
     """Every object on its own spot of the board, at `yaw`."""
     world.restore_initial_state()
     spots = [(x, y) for x in (0.22, 0.34, 0.46) for y in (-0.2, 0.0, 0.2)]
-    for name, (x, y) in zip(world.object_names, spots):
+    for name, (x, y) in zip(world.object_names, spots, strict=True):
         world.place_object(name, x, y, yaw)
 
 
@@ -49,9 +49,7 @@ def test_block_mesh_has_spec_footprint_and_height(shape):
 @pytest.mark.parametrize("shape", sorted(blocks.FOOTPRINTS))
 def test_cap_triangulation_covers_the_outline_exactly(shape):
     outline = blocks.footprint_outline(shape)
-    shoelace = 0.5 * np.sum(
-        outline[:, 0] * np.roll(outline[:, 1], -1) - np.roll(outline[:, 0], -1) * outline[:, 1]
-    )
+    shoelace = 0.5 * np.sum(outline[:, 0] * np.roll(outline[:, 1], -1) - np.roll(outline[:, 0], -1) * outline[:, 1])
     triangles = outline[np.asarray(blocks.triangulate_outline(outline))]
     edges_1, edges_2 = triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]
     signed_areas = 0.5 * (edges_1[:, 0] * edges_2[:, 1] - edges_1[:, 1] * edges_2[:, 0])
@@ -102,11 +100,7 @@ def test_moon_collides_as_its_convex_hull(world):
 def test_blocks_have_spec_dynamics(world):
     for name in world.block_names:
         info = world.client.getDynamicsInfo(world._object_ids[name], -1)
-        assert (
-            info[0] == pytest.approx(0.01)
-            and info[1] == pytest.approx(0.5)
-            and info[6] == pytest.approx(1e-4)
-        )
+        assert info[0] == pytest.approx(0.01) and info[1] == pytest.approx(0.5) and info[6] == pytest.approx(1e-4)
     assert world.client.getDynamicsInfo(world._object_ids["pole"], -1)[0] == pytest.approx(0.1)
 
 
@@ -130,12 +124,12 @@ def test_camera_projects_board_points_like_the_pinhole_model(height, width):
     markers = {}
     for point in points:
         visual = world.client.createVisualShape(pybullet.GEOM_BOX, halfExtents=(0.004, 0.004, 0.001))
-        markers[
-            world.client.createMultiBody(baseMass=0, baseVisualShapeIndex=visual, basePosition=point.tolist())
-        ] = point
+        markers[world.client.createMultiBody(baseMass=0, baseVisualShapeIndex=visual, basePosition=point.tolist())] = (
+            point
+        )
     mask = world.segmentation(height, width)
     expected = pinhole_pixels(np.array(list(markers.values())), height, width)
-    for (marker_id, _), (u, v) in zip(markers.items(), expected):
+    for (marker_id, _), (u, v) in zip(markers.items(), expected, strict=True):
         rows, columns = np.nonzero(mask == marker_id)
         assert len(rows) > 0
         # Pixel i spans [i, i + 1), so its centre is at i + 0.5.

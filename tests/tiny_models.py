@@ -90,7 +90,9 @@ def tiny_slotwm_config(stage, text_encoder, init_from=None, savi=None, features=
         init_from=None if init_from is None else str(init_from),
         text_encoder=text_encoder,
         savi=savi,
-        world_model=WorldModelConfig(history=HISTORY, rollout=ROLLOUT, d_model=16, num_layers=1, num_heads=2, ff_dim=32),
+        world_model=WorldModelConfig(
+            history=HISTORY, rollout=ROLLOUT, d_model=16, num_layers=1, num_heads=2, ff_dim=32
+        ),
         action_decoder=ActionDecoderConfig(num_future=ROLLOUT, num_layers=1, num_heads=2, ff_dim=16),
         input_features=inputs,
         output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(2,))},

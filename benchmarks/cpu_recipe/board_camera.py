@@ -41,17 +41,8 @@ def region_pixel_box(region: str) -> tuple[float, float, float, float]:
         )
     else:
         raise ValueError(f"region must be 'workspace' or 'reset', got {region!r}")
-    corners = np.array(
-        [
-            [x, y, z]
-            for x in (low[0], high[0])
-            for y in (low[1], high[1])
-            for z in (0.0, BLOCK_TOP_Z)
-        ]
-    )
-    pixels = scene_module.project_to_pixels(
-        corners, scene_module.NATIVE_HEIGHT, scene_module.NATIVE_WIDTH
-    )
+    corners = np.array([[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1]) for z in (0.0, BLOCK_TOP_Z)])
+    pixels = scene_module.project_to_pixels(corners, scene_module.NATIVE_HEIGHT, scene_module.NATIVE_WIDTH)
     u0, v0 = pixels.min(axis=0) - CROP_MARGIN_PX
     u1, v1 = pixels.max(axis=0) + CROP_MARGIN_PX
     return (
@@ -82,9 +73,7 @@ def crop_projection(size: int, box) -> list[float]:
     return rows.T.reshape(-1).tolist()
 
 
-def render_with_labels(
-    env: LanguageTableEnv, size: int, projection
-) -> tuple[np.ndarray, np.ndarray]:
+def render_with_labels(env: LanguageTableEnv, size: int, projection) -> tuple[np.ndarray, np.ndarray]:
     """One getCameraImage call -> uint8 (size, size, 3) frame and int32 body ids."""
     scene = env.scene
     _, _, rgba, _, seg = scene.client.getCameraImage(
@@ -94,14 +83,8 @@ def render_with_labels(
         projectionMatrix=projection,
         renderer=pybullet.ER_TINY_RENDERER,
     )
-    rgba = (
-        np.frombuffer(bytes(rgba), dtype=np.uint8)
-        if not isinstance(rgba, np.ndarray)
-        else rgba
-    )
-    return rgba.reshape(size, size, 4)[:, :, :3].copy(), np.asarray(
-        seg, dtype=np.int32
-    ).reshape(size, size)
+    rgba = np.frombuffer(bytes(rgba), dtype=np.uint8) if not isinstance(rgba, np.ndarray) else rgba
+    return rgba.reshape(size, size, 4)[:, :, :3].copy(), np.asarray(seg, dtype=np.int32).reshape(size, size)
 
 
 def collect(view: str, size: int, seeds, num_frames: int, frame_stride: int):
@@ -111,9 +94,7 @@ def collect(view: str, size: int, seeds, num_frames: int, frame_stride: int):
         projection = scene_module.projection_matrix(size, size)
     else:
         raise ValueError(f"--view must be 'reset', 'workspace' or 'full', got {view!r}")
-    env = LanguageTableEnv(
-        task="block2block", blocks="4", render_height=8, render_width=8
-    )
+    env = LanguageTableEnv(task="block2block", blocks="4", render_height=8, render_width=8)
     oracle = ScriptedOracle(env)
     labeller = ObjectLabeller(dict(env.scene.segmentation_names))
     all_frames, all_labels = [], []
@@ -135,9 +116,7 @@ def collect(view: str, size: int, seeds, num_frames: int, frame_stride: int):
 
 def main():
     parser = argparse.ArgumentParser()
-    parser.add_argument(
-        "--view", default="reset", choices=("reset", "workspace", "full")
-    )
+    parser.add_argument("--view", default="reset", choices=("reset", "workspace", "full"))
     parser.add_argument("--size", type=int, default=64)
     parser.add_argument("--episodes", type=int, default=40)
     parser.add_argument("--first-seed", type=int, default=0)
@@ -147,17 +126,13 @@ def main():
     args = parser.parse_args()
     start = time.perf_counter()
     seeds = range(args.first_seed, args.first_seed + args.episodes)
-    frames, labels, names = collect(
-        args.view, args.size, seeds, args.frames, args.frame_stride
-    )
-    np.savez_compressed(
-        args.out, frames=frames, labels=labels, object_names=np.array(names)
-    )
+    frames, labels, names = collect(args.view, args.size, seeds, args.frames, args.frame_stride)
+    np.savez_compressed(args.out, frames=frames, labels=labels, object_names=np.array(names))
     fg = labels > 0
     per_object = [(labels == i + 1).mean() * 100 for i in range(len(names))]
     print(
         f"{args.out}: frames {frames.shape}, {time.perf_counter() - start:.1f} s; foreground {fg.mean() * 100:.1f}% "
-        f"of pixels; per object % {dict(zip(names, np.round(per_object, 2)))}"
+        f"of pixels; per object % {dict(zip(names, np.round(per_object, 2), strict=True))}"
     )
 
 

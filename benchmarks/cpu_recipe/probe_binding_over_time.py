@@ -48,9 +48,7 @@ def main(checkpoint_path: str, eval_path: str) -> None:
             slots, _, state = model.step(video[t : t + 1], state)
             _, masks = model.decode(slots)
             true = labels[episode, t]
-            scores[episode, t] = fg_ari(
-                true, masks[0, :, 0].argmax(0).numpy(), true > 0
-            )
+            scores[episode, t] = fg_ari(true, masks[0, :, 0].argmax(0).numpy(), true > 0)
     by_frame = np.nanmean(scores, axis=0)
     shown = [t for t in SHOWN_FRAMES if t < len(by_frame)]
     print("per-frame FG-ARI at t =", shown, ":", np.round(by_frame[shown], 3).tolist())

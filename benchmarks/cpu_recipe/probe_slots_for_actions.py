@@ -29,7 +29,9 @@ from lerobot_slotwm.nn.text_encoder import FrozenTextEncoder
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--dataset", type=Path, required=True, help="a slot dataset written by extract-slots")
-    parser.add_argument("--savi", type=Path, default=None, help="the SAVi checkpoint that made the slots (adds 'readout')")
+    parser.add_argument(
+        "--savi", type=Path, default=None, help="the SAVi checkpoint that made the slots (adds 'readout')"
+    )
     parser.add_argument("--inputs", nargs="+", default=None, help="only these inputs (default: all)")
     parser.add_argument("--steps", type=int, default=8000)
     parser.add_argument("--hidden", type=int, default=512)
@@ -42,7 +44,9 @@ def main():
     text = FrozenTextEncoder("sentence-transformers/all-MiniLM-L6-v2")
     instruction = text.encode([task_of_index[int(i)] for i in frames["task_index"]]).numpy()
     slots = np.stack([np.stack(row).reshape(-1) for row in frames["observation.slots"]]).astype(np.float32)
-    locations = np.stack([np.stack(row).reshape(-1) for row in frames["observation.object_locations"]]).astype(np.float32)
+    locations = np.stack([np.stack(row).reshape(-1) for row in frames["observation.object_locations"]]).astype(
+        np.float32
+    )
     state = np.stack(frames["observation.state"].to_numpy()).astype(np.float32)
     actions = np.stack(frames["action"].to_numpy()).astype(np.float32)
     episodes = frames["episode_index"].to_numpy()
@@ -67,7 +71,12 @@ def main():
         inputs["readout"] = np.concatenate([readout, state, instruction], axis=1)
     action_mean, action_std = actions[~held_out].mean(0), actions[~held_out].std(0) + 1e-6
     y = torch.from_numpy((actions - action_mean) / action_std)
-    results = {"dataset": str(args.dataset), "frames": len(y), "held_out_frames": int(held_out.sum()), "steps": args.steps}
+    results = {
+        "dataset": str(args.dataset),
+        "frames": len(y),
+        "held_out_frames": int(held_out.sum()),
+        "steps": args.steps,
+    }
     if args.savi is not None:
         results["readout_abs_error"] = round(read_out_error, 4)
     for name, features in inputs.items():

@@ -42,8 +42,13 @@ class StatePolicy(nn.Module):
     def __init__(self, input_dim: int, hidden: int, action_dim: int = 2):
         super().__init__()
         self.net = nn.Sequential(
-            nn.Linear(input_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
-            nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, action_dim),
+            nn.Linear(input_dim, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, action_dim),
         )
 
     def forward(self, x):
@@ -72,7 +77,9 @@ def report(result: dict, out: Path | None) -> None:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--dataset", type=Path, required=True, help="a LeRobotDataset folder written by slotwm-data collect")
+    parser.add_argument(
+        "--dataset", type=Path, required=True, help="a LeRobotDataset folder written by slotwm-data collect"
+    )
     parser.add_argument("--steps", type=int, default=4000)
     parser.add_argument("--hidden", type=int, default=256)
     parser.add_argument("--episodes", type=int, default=100)
@@ -118,8 +125,14 @@ def main():
                 break
         successes += bool(info["is_success"])
     result = {
-        "dataset": str(args.dataset), "frames": len(x), "steps": args.steps, "hidden": args.hidden, "no_state": args.no_state,
-        "final_mse": round(final_mse, 4), "episodes": args.episodes, "seed": args.seed,
+        "dataset": str(args.dataset),
+        "frames": len(x),
+        "steps": args.steps,
+        "hidden": args.hidden,
+        "no_state": args.no_state,
+        "final_mse": round(final_mse, 4),
+        "episodes": args.episodes,
+        "seed": args.seed,
         "success": successes / args.episodes,
     }
     report(result, args.out)

@@ -45,9 +45,7 @@ def to_model_range(frames_uint8: np.ndarray) -> torch.Tensor:
 
 def block_centroids(labels: np.ndarray, object_names) -> torch.Tensor:
     """(..., H, W) labels -> (..., 4, 2) centroid (y, x) in [0, 1] of each block (label i + 1 = object_names[i])."""
-    block_labels = [i + 1 for i, name in enumerate(object_names) if name != "arm"][
-        :NUM_BLOCKS
-    ]
+    block_labels = [i + 1 for i, name in enumerate(object_names) if name != "arm"][:NUM_BLOCKS]
     height, width = labels.shape[-2:]
     ys = np.linspace(0, 1, height)[:, None]
     xs = np.linspace(0, 1, width)[None, :]
@@ -65,9 +63,7 @@ class ConditionedSAVi(SAVi):
 
     def __init__(self, config: SAViConfig):
         super().__init__(config)
-        self.position_mlp = nn.Sequential(
-            nn.Linear(2, 256), nn.ReLU(), nn.Linear(256, config.slot_dim)
-        )
+        self.position_mlp = nn.Sequential(nn.Linear(2, 256), nn.ReLU(), nn.Linear(256, config.slot_dim))
         self.position_head = nn.Linear(config.slot_dim, 2)
         self.centroids: torch.Tensor | None = None  # set per batch: (B, 4, 2)
 
@@ -78,9 +74,7 @@ class ConditionedSAVi(SAVi):
         return state
 
 
-def weighted_mse(
-    reconstruction: torch.Tensor, target: torch.Tensor, saturation_weight: float
-) -> torch.Tensor:
+def weighted_mse(reconstruction: torch.Tensor, target: torch.Tensor, saturation_weight: float) -> torch.Tensor:
     if saturation_weight == 0:
         return F.mse_loss(reconstruction, target)
     weight = 1 + saturation_weight * saturation(target)
@@ -109,7 +103,7 @@ def evaluate(model: SAVi, frames: np.ndarray, labels: np.ndarray, object_names) 
         fg = true > 0
         scores["fg_ari"].append(fg_ari(true, slot_labels, fg))
         scores["fg_ari_per_frame"].append(
-            np.nanmean([fg_ari(a, b, c) for a, b, c in zip(true, slot_labels, fg)])
+            np.nanmean([fg_ari(a, b, c) for a, b, c in zip(true, slot_labels, fg, strict=True)])
         )
         scores["mbo"].append(mean_best_overlap(true, slot_labels, fg))
         scores["psnr"].append(float(psnr(torch.stack(recons), (video + 1) / 2).mean()))
@@ -118,9 +112,7 @@ def evaluate(model: SAVi, frames: np.ndarray, labels: np.ndarray, object_names) 
 
 
 @torch.no_grad()
-def save_picture(
-    model: SAVi, frames: np.ndarray, labels, object_names, path: Path
-) -> None:
+def save_picture(model: SAVi, frames: np.ndarray, labels, object_names, path: Path) -> None:
     """Rows: frames 0, T/2, T-1 of the first held-out episode; columns: frame, recon, each slot's masked frame."""
     from PIL import Image
 
@@ -136,17 +128,13 @@ def save_picture(
             recon, masks = model.decode(slots)
             tiles = [
                 frames[0, t],
-                (
-                    ((recon[0] + 1) / 2).clamp(0, 1).permute(1, 2, 0).numpy() * 255
-                ).astype(np.uint8),
+                (((recon[0] + 1) / 2).clamp(0, 1).permute(1, 2, 0).numpy() * 255).astype(np.uint8),
             ]
             for mask in masks[0, :, 0]:
                 tiles.append((frames[0, t] * mask[..., None].numpy()).astype(np.uint8))
             rows.append(np.concatenate(tiles, axis=1))
     picture = np.concatenate(rows, axis=0)
-    Image.fromarray(picture).resize(
-        (picture.shape[1] * 3, picture.shape[0] * 3), Image.NEAREST
-    ).save(path)
+    Image.fromarray(picture).resize((picture.shape[1] * 3, picture.shape[0] * 3), Image.NEAREST).save(path)
     model.train()
 
 
@@ -224,9 +212,7 @@ def main():
     out_dir.mkdir(parents=True, exist_ok=True)
     log = open(out_dir / "log.jsonl", "w")  # noqa: SIM115 (flushed per line, open for the whole run)
     print(
-        json.dumps(
-            {"args": vars(args), "params": sum(p.numel() for p in model.parameters())}
-        ),
+        json.dumps({"args": vars(args), "params": sum(p.numel() for p in model.parameters())}),
         file=log,
         flush=True,
     )
@@ -245,12 +231,7 @@ def main():
             model.centroids = block_centroids(labels[episodes, starts], object_names)
         for group in optimizer.param_groups:
             warm = min(1.0, (step + 1) / args.warmup)
-            group["lr"] = (
-                args.lr
-                * warm
-                * 0.5
-                * (1 + math.cos(math.pi * min(1.0, train_seconds / budget)))
-            )
+            group["lr"] = args.lr * warm * 0.5 * (1 + math.cos(math.pi * min(1.0, train_seconds / budget)))
         output = model(video)
         loss = weighted_mse(output["recon"], video, args.saturation_weight)
         if args.position_weight:
@@ -270,19 +251,13 @@ def main():
         losses.append(loss.item())
         step += 1
         train_seconds += time.perf_counter() - tick
-        if (
-            step % args.eval_every == 0
-            or train_seconds >= budget
-            or step >= args.max_steps
-        ):
+        if step % args.eval_every == 0 or train_seconds >= budget or step >= args.max_steps:
             scores = evaluate(model, eval_frames, eval_labels, object_names)
             record = {
                 "step": step,
                 "train_s": round(train_seconds, 1),
                 "wall_s": round(time.perf_counter() - start, 1),
-                "frames_per_s": round(
-                    step * args.batch * args.clip_len / train_seconds, 2
-                ),
+                "frames_per_s": round(step * args.batch * args.clip_len / train_seconds, 2),
                 "loss": round(float(np.mean(losses[-50:])), 5),
                 **{k: round(v, 4) for k, v in scores.items()},
             }
@@ -290,9 +265,7 @@ def main():
             print(json.dumps(record), file=log, flush=True)
             print(args.name, json.dumps(record), flush=True)
     save_picture(model, eval_frames, eval_labels, object_names, out_dir / "slots.png")
-    torch.save(
-        {"config": vars(config), "state_dict": model.state_dict()}, out_dir / "savi.pt"
-    )
+    torch.save({"config": vars(config), "state_dict": model.state_dict()}, out_dir / "savi.pt")
     print(args.name, "final", json.dumps(losses_tail), flush=True)
 
 

@@ -334,7 +334,9 @@ class SpatialBroadcastDecoder(nn.Module):
         grid = self.position(grid).permute(0, 3, 1, 2)
         decoded = self.convs(grid)
         if decoded.shape[-1] != self.image_size:
-            decoded = F.interpolate(decoded, size=(self.image_size, self.image_size), mode="bilinear", align_corners=False)
+            decoded = F.interpolate(
+                decoded, size=(self.image_size, self.image_size), mode="bilinear", align_corners=False
+            )
         return decoded
 
 
@@ -431,7 +433,9 @@ class SAVi(nn.Module):
         """
         config = self.config
         if config.num_conditioned_slots:
-            self._check_positions(positions, video.shape[0], "positions", (video.shape[1], config.num_conditioned_slots, 2))
+            self._check_positions(
+                positions, video.shape[0], "positions", (video.shape[1], config.num_conditioned_slots, 2)
+            )
         slots, attention = self._encode_with_attention(video, None if positions is None else positions[:, 0])
         reconstruction, masks = self.decode(slots)
         squared_error = (reconstruction - video).pow(2)
@@ -440,7 +444,13 @@ class SAVi(nn.Module):
             squared_error = squared_error * (weight / weight.mean(dim=(-2, -1), keepdim=True))
         recon_error = squared_error.mean(dim=(2, 3, 4))
         frame_loss = recon_error
-        out = {"slots": slots, "attention": attention, "recon": reconstruction, "masks": masks, "recon_error": recon_error}
+        out = {
+            "slots": slots,
+            "attention": attention,
+            "recon": reconstruction,
+            "masks": masks,
+            "recon_error": recon_error,
+        }
         if config.position_loss_weight:
             read_out = self.read_locations(slots)
             out["position_error"] = (read_out - positions).pow(2).mean(dim=(2, 3))

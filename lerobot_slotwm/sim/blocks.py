@@ -194,10 +194,7 @@ def triangulate_outline(outline: np.ndarray) -> list[tuple[int, int, int]]:
             if _cross(b - a, c - b) <= 0:  # a reflex or flat corner is no ear
                 continue
             others = [outline[j] for j in remaining if j not in (i_prev, i, i_next)]
-            if any(
-                _cross(b - a, p - a) > 0 and _cross(c - b, p - b) > 0 and _cross(a - c, p - c) > 0
-                for p in others
-            ):
+            if any(_cross(b - a, p - a) > 0 and _cross(c - b, p - b) > 0 and _cross(a - c, p - c) > 0 for p in others):
                 continue
             triangles.append((i_prev, i, i_next))
             remaining.pop(k)

@@ -84,9 +84,7 @@ class LanguageTableEnv(gym.Env):
                 f"success_threshold must be a positive number of metres or None, got {success_threshold!r}"
             )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"Unknown render_mode {render_mode!r}; valid: {self.metadata['render_modes']} or None"
-            )
+            raise ValueError(f"Unknown render_mode {render_mode!r}; valid: {self.metadata['render_modes']} or None")
 
         self.task = task
         self.block_set = blocks
@@ -132,7 +130,8 @@ class LanguageTableEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         options = dict(options or {})
-        # Only "layout" and "goal" mean something here; other callers' options (lerobot-eval passes its own) are ignored.
+        # Only "layout" and "goal" mean something here; other callers' options (lerobot-eval passes its own) are
+        # ignored.
         goal = options.get("goal")
         if goal is not None:
             self._check_goal(goal)
@@ -308,24 +307,18 @@ class LanguageTableEnv(gym.Env):
             position, euler = self._scene.object_pose(name)
             tilted = max(abs(euler[0]), abs(euler[1])) > MAX_SETTLED_TILT
             lifted = position[2] - self._scene.rest_height(name) > MAX_SETTLED_HEIGHT_ERROR
-            outside = np.any(position[:2] < tasks.WORKSPACE_MIN_XY) or np.any(
-                position[:2] > tasks.WORKSPACE_MAX_XY
-            )
+            outside = np.any(position[:2] < tasks.WORKSPACE_MIN_XY) or np.any(position[:2] > tasks.WORKSPACE_MAX_XY)
             if tilted or lifted or outside:
                 return False
         return True
 
     def _parse_layout(self, layout) -> dict:
         if not isinstance(layout, dict):
-            raise TypeError(
-                f"options['layout'] must be a dict of name -> (x, y, yaw), got {type(layout).__name__}"
-            )
+            raise TypeError(f"options['layout'] must be a dict of name -> (x, y, yaw), got {type(layout).__name__}")
         valid = set(self._scene.object_names) | {"effector"}
         unknown = sorted(set(layout) - valid)
         if unknown:
-            raise ValueError(
-                f"options['layout'] names unknown objects {unknown}; valid names: {sorted(valid)}"
-            )
+            raise ValueError(f"options['layout'] names unknown objects {unknown}; valid names: {sorted(valid)}")
         missing = sorted(set(self._scene.object_names) - set(layout))
         if missing:
             raise ValueError(f"options['layout'] lacks {missing}: every object on the table needs a pose")
@@ -339,9 +332,7 @@ class LanguageTableEnv(gym.Env):
                     f" of finite numbers, got {pose!r}"
                 )
             parsed[name] = (
-                tuple(values)
-                if name == "effector"
-                else (values[0], values[1], values[2] if values.size == 3 else 0.0)
+                tuple(values) if name == "effector" else (values[0], values[1], values[2] if values.size == 3 else 0.0)
             )
         return parsed
 
@@ -351,7 +342,8 @@ class LanguageTableEnv(gym.Env):
         for name in (goal.pushed, goal.reference):
             if name is not None and name not in self._scene.object_names:
                 raise ValueError(
-                    f"options['goal'] refers to {name!r}, which is not on the table; objects: {list(self._scene.object_names)}"
+                    f"options['goal'] refers to {name!r}, which is not on the table; "
+                    f"objects: {list(self._scene.object_names)}"
                 )
 
     # ----- step helpers -----

@@ -205,9 +205,7 @@ class LanguageTableScene:
         )
         x, y, _ = BOARD_CENTRE
         # Visual only: its top face is the board surface at z = 0; the floor below does the colliding.
-        return self.client.createMultiBody(
-            baseMass=0, baseVisualShapeIndex=visual, basePosition=(x, y, -0.0005)
-        )
+        return self.client.createMultiBody(baseMass=0, baseVisualShapeIndex=visual, basePosition=(x, y, -0.0005))
 
     def _create_visible_floor(self) -> int:
         """The floor around the board, as four textured rectangles at the floor's height.
@@ -237,9 +235,7 @@ class LanguageTableScene:
             uvs=[((x + 100) / 2, (y + 100) / 2) for x, y, _ in vertices],
             rgbaColor=(1, 1, 1, 1),
         )
-        floor_id = self.client.createMultiBody(
-            baseMass=0, baseVisualShapeIndex=visual, basePosition=(0, 0, FLOOR_Z)
-        )
+        floor_id = self.client.createMultiBody(baseMass=0, baseVisualShapeIndex=visual, basePosition=(0, 0, FLOOR_Z))
         texture = self.client.loadTexture(FLOOR_TEXTURE)
         self.client.changeVisualShape(floor_id, -1, textureUniqueId=texture)
         return floor_id
@@ -259,9 +255,7 @@ class LanguageTableScene:
         return robot_id, arm_joints
 
     def _attach_pusher(self) -> int:
-        collision = self.client.createCollisionShape(
-            pybullet.GEOM_CYLINDER, radius=PUSHER_RADIUS, height=PUSHER_LENGTH
-        )
+        collision = self.client.createCollisionShape(pybullet.GEOM_CYLINDER, radius=PUSHER_RADIUS, height=PUSHER_LENGTH)
         visual = self.client.createVisualShape(
             pybullet.GEOM_CYLINDER, radius=PUSHER_RADIUS, length=PUSHER_LENGTH, rgbaColor=PUSHER_RGBA
         )
@@ -315,9 +309,7 @@ class LanguageTableScene:
     def _create_pole(self) -> int:
         half_extents = (blocks.POLE_WIDTH / 2, blocks.POLE_WIDTH / 2, blocks.POLE_HEIGHT / 2)
         collision = self.client.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half_extents)
-        visual = self.client.createVisualShape(
-            pybullet.GEOM_BOX, halfExtents=half_extents, rgbaColor=blocks.POLE_RGBA
-        )
+        visual = self.client.createVisualShape(pybullet.GEOM_BOX, halfExtents=half_extents, rgbaColor=blocks.POLE_RGBA)
         return self.client.createMultiBody(
             baseMass=blocks.POLE_MASS, baseCollisionShapeIndex=collision, baseVisualShapeIndex=visual
         )
@@ -355,7 +347,7 @@ class LanguageTableScene:
         return list(solution)
 
     def _set_joint_positions(self, joint_positions) -> None:
-        for joint, angle in zip(self._arm_joints, joint_positions):
+        for joint, angle in zip(self._arm_joints, joint_positions, strict=True):
             self.client.resetJointState(self._robot_id, joint, angle, 0.0)
 
     def _command_joints(self, joint_positions) -> None:
@@ -388,9 +380,7 @@ class LanguageTableScene:
             self._robot_id, EFFECTOR_LINK, computeForwardKinematics=True
         )[4:6]
         centre = (0.0, 0.0, PUSHER_MOUNT_GAP + PUSHER_LENGTH / 2)
-        position, orientation = self.client.multiplyTransforms(
-            frame_position, frame_orientation, centre, (0, 0, 0, 1)
-        )
+        position, orientation = self.client.multiplyTransforms(frame_position, frame_orientation, centre, (0, 0, 0, 1))
         self.client.resetBasePositionAndOrientation(self._pusher_id, position, orientation)
         self.client.resetBaseVelocity(self._pusher_id, (0, 0, 0), (0, 0, 0))
 
@@ -403,18 +393,14 @@ class LanguageTableScene:
         """Put an object upright at (x, y) with a yaw, `drop` metres above its resting height, at rest."""
         body_id = self._object_ids[name]
         position = (float(x), float(y), self.rest_height(name) + drop)
-        self.client.resetBasePositionAndOrientation(
-            body_id, position, self.client.getQuaternionFromEuler((0, 0, yaw))
-        )
+        self.client.resetBasePositionAndOrientation(body_id, position, self.client.getQuaternionFromEuler((0, 0, yaw)))
         self.client.resetBaseVelocity(body_id, (0, 0, 0), (0, 0, 0))
 
     # ----- reading -----
 
     def effector_position(self) -> np.ndarray:
         """World position of link 6's frame, the point the IK drives."""
-        return np.asarray(
-            self.client.getLinkState(self._robot_id, EFFECTOR_LINK, computeForwardKinematics=True)[4]
-        )
+        return np.asarray(self.client.getLinkState(self._robot_id, EFFECTOR_LINK, computeForwardKinematics=True)[4])
 
     def pusher_tip_position(self) -> np.ndarray:
         position, orientation = self.client.getBasePositionAndOrientation(self._pusher_id)
