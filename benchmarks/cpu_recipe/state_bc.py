@@ -9,6 +9,11 @@ trained on the same N demos will, and the lever is the number of demos, not the 
 
 Trains in memory (seconds), then runs the closed loop in `LanguageTableEnv` (block2block, 4 blocks,
 seeds from --seed, success at 0.05) and prints the success rate.
+
+`--grounded` replaces the instruction by its meaning: the input lists the pushed block first, the
+reference block second, then the other blocks and the pusher (no sentence embedding). It tells how much
+of the gap is grounding the instruction in the right block rather than pushing. The demos do not
+record the goal: the env is reset with each demo's `episode_seed`, which gives its layout and goal.
 """
 
 import argparse
@@ -35,7 +40,36 @@ def load_demos(root: Path):
     state = np.stack(frames["observation.state"].to_numpy())
     actions = np.stack(frames["action"].to_numpy())
     instructions = [task_of_index[int(index)] for index in frames["task_index"]]
-    return locations.astype(np.float32), state.astype(np.float32), actions.astype(np.float32), instructions
+    seeds = np.stack(frames["episode_seed"].to_numpy()).reshape(-1)
+    return locations.astype(np.float32), state.astype(np.float32), actions.astype(np.float32), instructions, seeds
+
+
+def goal_first_order(env: LanguageTableEnv, seeds: np.ndarray) -> np.ndarray:
+    """Per frame, the object order (pushed, reference, other blocks, pusher) of its demo's goal."""
+    order = None
+    for seed in tqdm(np.unique(seeds), desc="goals", mininterval=10):
+        env.reset(seed=int(seed))
+        episode_order = env_object_order(env)
+        if order is None:
+            order = np.empty((len(seeds), len(episode_order)), dtype=np.int64)
+        order[seeds == seed] = episode_order
+    return order
+
+
+def env_object_order(env: LanguageTableEnv) -> list[int]:
+    names = list(env.object_positions())
+    return object_order(names.index(env.goal.pushed), names.index(env.goal.reference), len(names))
+
+
+def object_order(pushed: int, reference: int, num_blocks: int) -> list[int]:
+    others = [index for index in range(num_blocks) if index not in (pushed, reference)]
+    return [pushed, reference, *others, num_blocks]
+
+
+def reorder(locations: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """Flattened (row, column) of each frame's objects in the given order."""
+    objects = locations.reshape(len(locations), -1, 2)
+    return np.take_along_axis(objects, order[:, :, None], axis=1).reshape(len(locations), -1)
 
 
 class StatePolicy(nn.Module):
@@ -85,13 +119,19 @@ def main():
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=1000000)
     parser.add_argument("--no-state", action="store_true", help="leave the effector state out of the input")
+    parser.add_argument("--grounded", action="store_true", help="goal-first object order instead of the instruction")
     parser.add_argument("--out", type=Path, default=None, help="append a JSON line with the result here")
     args = parser.parse_args()
     torch.manual_seed(0)
 
-    locations, state, actions, instructions = load_demos(args.dataset)
+    locations, state, actions, instructions, seeds = load_demos(args.dataset)
+    env = LanguageTableEnv(task="block2block", blocks="4", render_height=18, render_width=32)
     text = FrozenTextEncoder("sentence-transformers/all-MiniLM-L6-v2")
-    embeddings = text.encode(instructions).numpy()
+    if args.grounded:
+        locations = reorder(locations, goal_first_order(env, seeds))
+        embeddings = np.zeros((len(locations), 0), dtype=np.float32)
+    else:
+        embeddings = text.encode(instructions).numpy()
     parts = [locations, embeddings] if args.no_state else [locations, state, embeddings]
     inputs = np.concatenate(parts, axis=1)
     mean, std = inputs.mean(0), inputs.std(0) + 1e-6
@@ -107,14 +147,20 @@ def main():
         final_mse = float(((policy(x) - y) ** 2).mean())
     print(f"{len(x)} frames, train {train_s:.0f} s, final standardised action MSE {final_mse:.3f}")
 
-    env = LanguageTableEnv(task="block2block", blocks="4", render_height=18, render_width=32)
     successes = 0
     policy.eval()
     for episode in tqdm(range(args.episodes), desc="eval", mininterval=5):
         observation, _ = env.reset(seed=args.seed + episode)
-        embedding = text.encode([env.task_description]).numpy()[0]
+        if args.grounded:
+            order = np.array([env_object_order(env)])
+            embedding = np.zeros(0, dtype=np.float32)
+        else:
+            embedding = text.encode([env.task_description]).numpy()[0]
         for _ in range(200):
-            features = [observation["object_locations"].reshape(-1), embedding]
+            object_locations = observation["object_locations"].reshape(1, -1)
+            if args.grounded:
+                object_locations = reorder(object_locations, order)
+            features = [object_locations.reshape(-1), embedding]
             if not args.no_state:
                 features.insert(1, observation["agent_pos"])
             feature = (np.concatenate(features) - mean) / std
@@ -130,6 +176,7 @@ def main():
         "steps": args.steps,
         "hidden": args.hidden,
         "no_state": args.no_state,
+        "grounded": args.grounded,
         "final_mse": round(final_mse, 4),
         "episodes": args.episodes,
         "seed": args.seed,
