@@ -14,6 +14,9 @@
     10. <out>/RESULTS.md and <out>/success_vs_threshold.png (benchmarks/table1_report.py; rewritten after every
         evaluation, so the table fills in while the run goes on)
 
+With --baseline-minutes and only baseline rows (`--rows act diffusion`), steps 2-6 are skipped: the baselines need
+only the demos.
+
 Everything goes under --out. A step whose result exists is skipped, an interrupted lerobot-train continues from its
 last checkpoint, so rerunning the same command continues an interrupted experiment. `steps.jsonl` records every
 command with its wall time. A quick run of the whole pipeline (minutes, numbers meaningless):
@@ -371,10 +374,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     experiment = Experiment(args)
+    ours = (
+        experiment.train_savi, experiment.savi_quality, experiment.extract_slots, experiment.train_world_model,
+        experiment.train_action_decoders,
+    )  # fmt: skip
+    # The baselines need only the demos: with a budget given and no row of ours asked for, our stages are skipped.
+    if args.baseline_minutes is not None and set(args.rows) <= set(BASELINE_ROWS):
+        ours = ()
     steps = (
-        experiment.collect_demos, experiment.train_savi, experiment.savi_quality, experiment.extract_slots,
-        experiment.train_world_model, experiment.train_action_decoders, experiment.train_baselines,
-        experiment.measure_latency, experiment.evaluate,
+        experiment.collect_demos, *ours, experiment.train_baselines, experiment.measure_latency, experiment.evaluate,
     )  # fmt: skip
     if args.dry_run:
         for step in steps:
