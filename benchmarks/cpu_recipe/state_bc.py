@@ -10,10 +10,13 @@ trained on the same N demos will, and the lever is the number of demos, not the 
 Trains in memory (seconds), then runs the closed loop in `LanguageTableEnv` (block2block, 4 blocks,
 seeds from --seed, success at 0.05) and prints the success rate.
 
-`--grounded` replaces the instruction by its meaning: the input lists the pushed block first, the
-reference block second, then the other blocks and the pusher (no sentence embedding). It tells how much
-of the gap is grounding the instruction in the right block rather than pushing. The demos do not
-record the goal: the env is reset with each demo's `episode_seed`, which gives its layout and goal.
+`--goal` says how the MLP learns what to do: `instruction` (the default) is the sentence embedding;
+`order` lists the pushed block first, the reference block second, then the other blocks and the
+pusher (no sentence); `one-hot` keeps the blocks' fixed order and appends one-hot codes of the pushed
+and the reference block. The last two tell how much of the gap is grounding the instruction in the
+right blocks rather than pushing, and `one-hot` against `order` whether the ordering itself helps. The
+demos do not record the goal: the env is reset with each demo's `episode_seed`, which gives its layout
+and goal.
 """
 
 import argparse
@@ -64,6 +67,16 @@ def env_object_order(env: LanguageTableEnv) -> list[int]:
 def object_order(pushed: int, reference: int, num_blocks: int) -> list[int]:
     others = [index for index in range(num_blocks) if index not in (pushed, reference)]
     return [pushed, reference, *others, num_blocks]
+
+
+def goal_inputs(goal: str, locations: np.ndarray, order: np.ndarray | None, embedding: np.ndarray | None):
+    """(object locations, goal features) as the MLP sees them, one row per frame; `order` from goal_first_order."""
+    if goal == "instruction":
+        return locations, embedding
+    if goal == "order":
+        return reorder(locations, order), np.zeros((len(locations), 0), dtype=np.float32)
+    blocks = np.eye(order.shape[1] - 1, dtype=np.float32)  # the last object is the pusher
+    return locations, np.concatenate([blocks[order[:, 0]], blocks[order[:, 1]]], axis=1)
 
 
 def reorder(locations: np.ndarray, order: np.ndarray) -> np.ndarray:
@@ -119,7 +132,9 @@ def main():
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=1000000)
     parser.add_argument("--no-state", action="store_true", help="leave the effector state out of the input")
-    parser.add_argument("--grounded", action="store_true", help="goal-first object order instead of the instruction")
+    parser.add_argument(
+        "--goal", choices=("instruction", "order", "one-hot"), default="instruction", help="see the top of this file"
+    )
     parser.add_argument("--out", type=Path, default=None, help="append a JSON line with the result here")
     args = parser.parse_args()
     torch.manual_seed(0)
@@ -127,12 +142,11 @@ def main():
     locations, state, actions, instructions, seeds = load_demos(args.dataset)
     env = LanguageTableEnv(task="block2block", blocks="4", render_height=18, render_width=32)
     text = FrozenTextEncoder("sentence-transformers/all-MiniLM-L6-v2")
-    if args.grounded:
-        locations = reorder(locations, goal_first_order(env, seeds))
-        embeddings = np.zeros((len(locations), 0), dtype=np.float32)
+    if args.goal == "instruction":
+        locations, goals = goal_inputs(args.goal, locations, None, text.encode(instructions).numpy())
     else:
-        embeddings = text.encode(instructions).numpy()
-    parts = [locations, embeddings] if args.no_state else [locations, state, embeddings]
+        locations, goals = goal_inputs(args.goal, locations, goal_first_order(env, seeds), None)
+    parts = [locations, goals] if args.no_state else [locations, state, goals]
     inputs = np.concatenate(parts, axis=1)
     mean, std = inputs.mean(0), inputs.std(0) + 1e-6
     action_mean, action_std = actions.mean(0), actions.std(0) + 1e-6
@@ -151,16 +165,13 @@ def main():
     policy.eval()
     for episode in tqdm(range(args.episodes), desc="eval", mininterval=5):
         observation, _ = env.reset(seed=args.seed + episode)
-        if args.grounded:
-            order = np.array([env_object_order(env)])
-            embedding = np.zeros(0, dtype=np.float32)
-        else:
-            embedding = text.encode([env.task_description]).numpy()[0]
+        order = np.array([env_object_order(env)])
+        embedding = text.encode([env.task_description]).numpy() if args.goal == "instruction" else None
         for _ in range(200):
-            object_locations = observation["object_locations"].reshape(1, -1)
-            if args.grounded:
-                object_locations = reorder(object_locations, order)
-            features = [object_locations.reshape(-1), embedding]
+            object_locations, goal = goal_inputs(
+                args.goal, observation["object_locations"].reshape(1, -1), order, embedding
+            )
+            features = [object_locations.reshape(-1), goal.reshape(-1)]
             if not args.no_state:
                 features.insert(1, observation["agent_pos"])
             feature = (np.concatenate(features) - mean) / std
@@ -176,7 +187,7 @@ def main():
         "steps": args.steps,
         "hidden": args.hidden,
         "no_state": args.no_state,
-        "grounded": args.grounded,
+        "goal": args.goal,
         "final_mse": round(final_mse, 4),
         "episodes": args.episodes,
         "seed": args.seed,
