@@ -17,6 +17,10 @@ and the reference block. The last two tell how much of the gap is grounding the 
 right blocks rather than pushing, and `one-hot` against `order` whether the ordering itself helps. The
 demos do not record the goal: the env is reset with each demo's `episode_seed`, which gives its layout
 and goal.
+
+`--model instruction-attention` (with `--goal instruction`) tests an architecture for the gap between
+the two: attention heads whose queries come from the sentence embedding pick objects out of
+(location, identity) tokens, and the MLP sees what they picked beside its usual input.
 """
 
 import argparse
@@ -102,6 +106,30 @@ class StatePolicy(nn.Module):
         return self.net(x)
 
 
+class InstructionAttentionPolicy(nn.Module):
+    """StatePolicy plus what the instruction picks: its queries read `heads` objects out of the objects' tokens.
+
+    Input columns as main() builds them: the objects' (row, column) in their fixed order first, the sentence
+    embedding last.
+    """
+
+    def __init__(self, input_dim: int, num_objects: int, text_dim: int, hidden: int, heads: int = 2, width: int = 64):
+        super().__init__()
+        self.num_objects, self.text_dim, self.heads, self.width = num_objects, text_dim, heads, width
+        self.register_buffer("identity", torch.eye(num_objects))
+        self.tokens = nn.Linear(2 + num_objects, width)
+        self.queries = nn.Linear(text_dim, heads * width)
+        self.mlp = StatePolicy(input_dim + heads * width, hidden)
+
+    def forward(self, x):
+        batch = len(x)
+        objects = x[:, : 2 * self.num_objects].reshape(batch, self.num_objects, 2)
+        tokens = self.tokens(torch.cat([objects, self.identity.expand(batch, -1, -1)], dim=-1))
+        queries = self.queries(x[:, -self.text_dim :]).reshape(batch, self.heads, self.width)
+        weights = torch.softmax(queries @ tokens.transpose(1, 2) / self.width**0.5, dim=-1)
+        return self.mlp(torch.cat([x, (weights @ tokens).reshape(batch, -1)], dim=-1))
+
+
 def fit(policy: nn.Module, x: torch.Tensor, y: torch.Tensor, rows: torch.Tensor, steps: int, desc: str) -> None:
     """Regress y on x over the given rows: AdamW 1e-3, cosine to 0, batches of 256."""
     optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-3, weight_decay=1e-4)
@@ -135,8 +163,13 @@ def main():
     parser.add_argument(
         "--goal", choices=("instruction", "order", "one-hot"), default="instruction", help="see the top of this file"
     )
+    parser.add_argument(
+        "--model", choices=("mlp", "instruction-attention"), default="mlp", help="see the top of this file"
+    )
     parser.add_argument("--out", type=Path, default=None, help="append a JSON line with the result here")
     args = parser.parse_args()
+    if args.model == "instruction-attention" and args.goal != "instruction":
+        parser.error(f"--model instruction-attention needs --goal instruction (its queries), got --goal {args.goal}")
     torch.manual_seed(0)
 
     locations, state, actions, instructions, seeds = load_demos(args.dataset)
@@ -153,7 +186,10 @@ def main():
     x = torch.from_numpy((inputs - mean) / std)
     y = torch.from_numpy((actions - action_mean) / action_std)
 
-    policy = StatePolicy(x.shape[1], args.hidden)
+    if args.model == "mlp":
+        policy = StatePolicy(x.shape[1], args.hidden)
+    else:
+        policy = InstructionAttentionPolicy(x.shape[1], locations.shape[1] // 2, goals.shape[1], args.hidden)
     start = time.perf_counter()
     fit(policy, x, y, torch.arange(len(x)), args.steps, "train")
     train_s = time.perf_counter() - start
@@ -188,6 +224,7 @@ def main():
         "hidden": args.hidden,
         "no_state": args.no_state,
         "goal": args.goal,
+        "model": args.model,
         "final_mse": round(final_mse, 4),
         "episodes": args.episodes,
         "seed": args.seed,
