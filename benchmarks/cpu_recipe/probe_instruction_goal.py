@@ -12,13 +12,11 @@ of demos are held out. Prints a JSON line per target.
 """
 
 import argparse
-import glob
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 from sklearn.linear_model import LogisticRegression
-from state_bc import goal_first_order, report
+from state_bc import goal_first_order, load_demos, report
 
 from lerobot_slotwm.nn.text_encoder import FrozenTextEncoder
 from lerobot_slotwm.sim.env import LanguageTableEnv
@@ -32,12 +30,10 @@ def main():
     parser.add_argument("--out", type=Path, default=None, help="append the JSON lines here")
     args = parser.parse_args()
 
-    frames = pd.concat(pd.read_parquet(path) for path in sorted(glob.glob(str(args.dataset / "data/*/*.parquet"))))
-    first_frames = frames.groupby("episode_index").first()
-    tasks = pd.read_parquet(args.dataset / "meta/tasks.parquet")
-    task_of_index = {int(index): task for task, index in zip(tasks.index, tasks["task_index"], strict=True)}
-    instructions = [task_of_index[int(index)] for index in first_frames["task_index"]]
-    seeds = np.stack(first_frames["episode_seed"].to_numpy()).reshape(-1)
+    _, _, _, frame_instructions, frame_seeds = load_demos(args.dataset)
+    first_frames = np.sort(np.unique(frame_seeds, return_index=True)[1])  # one per demo, in the dataset's order
+    instructions = [frame_instructions[frame] for frame in first_frames]
+    seeds = frame_seeds[first_frames]
 
     env = LanguageTableEnv(task="block2block", blocks="4", render_height=18, render_width=32)
     order = goal_first_order(env, seeds)

@@ -174,10 +174,10 @@ def main():
 
     locations, state, actions, instructions, seeds = load_demos(args.dataset)
     env = LanguageTableEnv(task="block2block", blocks="4", render_height=18, render_width=32)
-    text = FrozenTextEncoder("sentence-transformers/all-MiniLM-L6-v2")
     if args.goal == "instruction":
+        text = FrozenTextEncoder("sentence-transformers/all-MiniLM-L6-v2")
         locations, goals = goal_inputs(args.goal, locations, None, text.encode(instructions).numpy())
-    else:
+    else:  # the goal comes from the env: no text encoder to load
         locations, goals = goal_inputs(args.goal, locations, goal_first_order(env, seeds), None)
     parts = [locations, goals] if args.no_state else [locations, state, goals]
     inputs = np.concatenate(parts, axis=1)
