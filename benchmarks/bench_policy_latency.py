@@ -247,7 +247,7 @@ class SlotWMTimer:
             frames.append(policy.world_model.rollout(history, text, decoder_config.num_future))
         stopwatch.lap(times, "world_model_rollout")
 
-        policy.action_decoder(torch.cat(frames, dim=1), text if decoder_config.use_instruction else None)
+        policy.action_decoder(torch.cat(frames, dim=1), text if decoder_config.reads_instruction else None)
         stopwatch.lap(times, "action_decode")
         return times
 

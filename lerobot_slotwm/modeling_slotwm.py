@@ -40,6 +40,9 @@ STAGE_MODULES = {
     "world_model": ("savi", "world_model"),
     "action_decoder": ("savi", "world_model", "action_decoder"),
 }
+# SAVi fields that only shape its own training (the clips it saw, its loss), not its weights: a later stage takes
+# them from its init_from checkpoint, so its configs need not repeat them and its saved config says how SAVi trained.
+SAVI_TRAINING_FIELDS = ("clip_len", "saturation_loss_weight")
 
 
 class SlotWMPolicy(PreTrainedPolicy):
@@ -112,6 +115,8 @@ class SlotWMPolicy(PreTrainedPolicy):
                 f"--policy.init_from={init_from} is a stage {previous.stage!r} checkpoint, which has no trained "
                 f"{needed[-1]}; --policy.stage={self.config.stage} needs the checkpoint of stage {needed[-1]!r}"
             )
+        for name in SAVI_TRAINING_FIELDS:
+            setattr(self.config.savi, name, getattr(previous.savi, name))
         mismatches = [
             f"--policy.{sub}.{name}={value!r} (checkpoint) vs {getattr(getattr(self.config, sub), name)!r} (here)"
             for sub in needed
@@ -231,7 +236,7 @@ class SlotWMPolicy(PreTrainedPolicy):
         if config.num_future > 0:
             with torch.no_grad():
                 frames.append(self.world_model.rollout(history, text, config.num_future))
-        return self.action_decoder(torch.cat(frames, dim=1), text if config.use_instruction else None)
+        return self.action_decoder(torch.cat(frames, dim=1), text if config.reads_instruction else None)
 
 
 def read_checkpoint(checkpoint: str) -> tuple[SlotWMConfig, dict[str, Tensor]]:

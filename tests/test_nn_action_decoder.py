@@ -25,6 +25,11 @@ VARIANTS = {
     "one_future": dict(num_future=1),
     "slot_identity": dict(slot_identity=True),
     "slot_group_identity": dict(grouping="slot", slot_identity=True),
+    # Not in the paper: the instruction's queries pick slots for the head.
+    "instruction_queries": dict(instruction_queries=2),
+    "instruction_queries_slot_group": dict(grouping="slot", instruction_queries=2),
+    "instruction_queries_mlp": dict(architecture="mlp", instruction_queries=2),
+    "instruction_queries_no_future": dict(num_future=0, instruction_queries=1, slot_identity=True),
 }
 
 
@@ -45,12 +50,16 @@ def inputs(decoder: ActionDecoder, batch_size: int = 2, seed: int = 1):
 def test_every_variant_outputs_an_action_per_sample(name):
     decoder = build(**VARIANTS[name])
     slots, text = inputs(decoder)
-    assert decoder(slots, text if decoder.config.use_instruction else None).shape == (2, ACTION_DIM)
+    assert decoder(slots, text if decoder.config.reads_instruction else None).shape == (2, ACTION_DIM)
 
 
 @pytest.mark.parametrize(
-    "name", ["instruction_token", "slot_group_instruction", "mlp_instruction", "cross_attention_time"]
-)
+    "name",
+    [
+        "instruction_token", "slot_group_instruction", "mlp_instruction", "cross_attention_time",
+        "instruction_queries", "instruction_queries_mlp",
+    ],
+)  # fmt: skip
 def test_instruction_variants_use_the_instruction(name):
     decoder = build(**VARIANTS[name]).eval()
     slots, text = inputs(decoder)
@@ -58,13 +67,13 @@ def test_instruction_variants_use_the_instruction(name):
         assert not torch.allclose(decoder(slots, text), decoder(slots, text.flip(0)), atol=1e-5)
 
 
-@pytest.mark.parametrize("name", ["default", "slot_group", "slot_mask", "cross_attention_slot"])
+@pytest.mark.parametrize("name", ["default", "slot_group", "slot_mask", "cross_attention_slot", "instruction_queries"])
 def test_transformer_variants_ignore_slot_order(name):
     decoder = build(**VARIANTS[name]).eval()
     slots, text = inputs(decoder)
     with torch.no_grad():
-        action = decoder(slots, text if decoder.config.use_instruction else None)
-        permuted = decoder(slots[:, :, [2, 0, 1]], text if decoder.config.use_instruction else None)
+        action = decoder(slots, text if decoder.config.reads_instruction else None)
+        permuted = decoder(slots[:, :, [2, 0, 1]], text if decoder.config.reads_instruction else None)
     assert torch.allclose(action, permuted, atol=1e-5)
 
 
@@ -108,6 +117,7 @@ def test_slot_mask_lets_only_the_action_token_see_everything():
         (dict(architecture="mlp", grouping="slot"), "leave grouping='time'"),
         (dict(slot_mask=True, grouping="slot"), "slot_mask=True .* needs grouping='time'"),
         (dict(num_past=-1), "num_past must be >= 0"),
+        (dict(instruction_queries=-1), "instruction_queries must be >= 0"),
         (dict(architecture="mlp", slot_identity=True), "mlp' flattens the slots in order"),
     ],
 )
@@ -145,3 +155,35 @@ def test_behaviour_cloning_loss_falls_when_overfitting_a_tiny_batch(name):
         optimizer.step()
         losses.append(loss.item())
     assert losses[-1] < 0.2 * losses[0], losses
+
+
+def selection_error(steps: int, **overrides) -> float:
+    """Held-out MSE / variance on a selection task: the target is a slot's first two numbers, the instruction a
+    one-hot of which slot (the slots have an order, as a conditioned SAVi's); new slots in every batch."""
+    decoder = build(num_future=0, num_layers=1, slot_identity=True, **overrides)
+    generator = torch.Generator().manual_seed(4)
+
+    def task(batch_size):
+        slots = torch.randn(batch_size, 1, NUM_SLOTS, SLOT_DIM, generator=generator)
+        named = torch.randint(0, NUM_SLOTS, (batch_size,), generator=generator)
+        text = torch.nn.functional.one_hot(named, TEXT_DIM).float()
+        return slots, text, slots[torch.arange(batch_size), 0, named, :ACTION_DIM]
+
+    optimizer = torch.optim.Adam(decoder.parameters(), lr=3e-3)
+    for _ in range(steps):
+        slots, text, target = task(64)
+        loss = ((decoder(slots, text) - target) ** 2).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    slots, text, target = task(512)
+    with torch.no_grad():
+        return float(((decoder.eval()(slots, text) - target) ** 2).mean() / target.var())
+
+
+def test_instruction_queries_learn_to_read_the_slot_the_instruction_names():
+    """What instruction_queries is for: the instruction token (the paper's option) leaves the selection to the
+    transformer's attention and fits it far worse in the same steps."""
+    queries, token = selection_error(600, instruction_queries=1), selection_error(600, use_instruction=True)
+    assert queries < 0.1
+    assert token > 3 * queries

@@ -150,6 +150,13 @@ def test_init_from_a_checkpoint_with_other_slot_sizes_is_refused(stage_checkpoin
         SlotWMPolicy(config)
 
 
+def test_later_stages_take_savis_training_only_fields_from_the_checkpoint(stage_checkpoints, tiny_t5):
+    """A SAVi fine-tuned on longer clips feeds stages whose configs still say the first clip length."""
+    root, _, _ = stage_checkpoints
+    config = make_config("world_model", tiny_t5, init_from=root / "savi", savi=tiny_savi(clip_len=7))
+    assert SlotWMPolicy(config).config.savi.clip_len == 3
+
+
 def test_world_model_stage_on_a_dataset_without_slots_says_how_to_make_one(tiny_t5):
     image = {"observation.images.rgb": PolicyFeature(type=FeatureType.VISUAL, shape=(3, SIZE, SIZE))}
     with pytest.raises(ValueError, match="extract-slots"):

@@ -28,7 +28,10 @@ The paper's ablations (SPEC_models.md, section 3) map to ActionDecoderConfig fie
     current + 5 past, no future               num_past=5, num_future=0, use_instruction=True
 
 Not in the paper: `slot_identity=True` adds a learned embedding of each slot's index to its tokens, for
-slots that have an order (a conditioned SAVi's; see WorldModelConfig.slot_identity).
+slots that have an order (a conditioned SAVi's; see WorldModelConfig.slot_identity). `instruction_queries=N`
+lets the instruction pick slots: N queries made from the sentence embedding attend over each frame's slots, and
+the N read-outs of every frame join the head's input. With the true object locations in place of slots, that
+selection raised behaviour-cloning success from 27 % to 40 % (benchmarks/RESULTS_cpu_recipe.md, Finding 9).
 
 Choices the paper leaves open, made here: the instruction token is a Linear projection of the
 sentence embedding to the slot size; in "slot" grouping each slot's sequence runs over time, so it
@@ -71,6 +74,8 @@ class ActionDecoderConfig:
     mlp_num_blocks: int = 2
     # Learned embedding of each slot's index added to its tokens (not in the paper: its slots have no order).
     slot_identity: bool = False
+    # Queries made from the instruction that read slots out of every frame for the head (0: off, the paper's).
+    instruction_queries: int = 0
 
     def __post_init__(self):
         if self.grouping not in GROUPINGS:
@@ -79,16 +84,16 @@ class ActionDecoderConfig:
             raise ValueError(
                 f"ActionDecoderConfig.architecture={self.architecture!r} is not known; valid values: {ARCHITECTURES}"
             )
-        for name in ("num_future", "num_past"):
+        for name in ("num_future", "num_past", "instruction_queries"):
             if getattr(self, name) < 0:
                 raise ValueError(f"ActionDecoderConfig.{name} must be >= 0, got {getattr(self, name)}")
         for name in ("num_layers", "num_heads", "ff_dim", "mlp_hidden_dim"):
             if getattr(self, name) < 1:
                 raise ValueError(f"ActionDecoderConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if self.num_future == 0 and not self.use_instruction:
+        if self.num_future == 0 and not self.reads_instruction:
             raise ValueError(
                 "ActionDecoderConfig.num_future=0 leaves the decoder no way to know the task: "
-                "set use_instruction=True (the paper's 'current slots + instruction' variant)"
+                "set use_instruction=True (the paper's 'current slots + instruction' variant) or instruction_queries"
             )
         if self.architecture == "cross_attention" and not self.use_instruction:
             raise ValueError(
@@ -114,6 +119,11 @@ class ActionDecoderConfig:
     @property
     def num_frames(self) -> int:
         return self.num_past + 1 + self.num_future
+
+    @property
+    def reads_instruction(self) -> bool:
+        """Whether forward() needs the instruction embedding."""
+        return self.use_instruction or self.instruction_queries > 0
 
 
 def self_only_attention_mask(num_tokens: int) -> Tensor:
@@ -162,9 +172,12 @@ class ActionDecoder(nn.Module):
         self.slot_dim = slot_dim
         self.text_dim = text_dim
         self.num_slots = num_slots
+        read_out_dim = config.num_frames * config.instruction_queries * slot_dim
+        if config.instruction_queries:
+            self.queries = nn.Linear(text_dim, config.instruction_queries * slot_dim)
         if config.architecture == "mlp":
             input_dim = config.num_frames * num_slots * slot_dim + (text_dim if config.use_instruction else 0)
-            self.mlp = ResNetMLP(input_dim, config.mlp_hidden_dim, config.mlp_num_blocks, action_dim)
+            self.mlp = ResNetMLP(input_dim + read_out_dim, config.mlp_hidden_dim, config.mlp_num_blocks, action_dim)
             return
 
         self.action_token = nn.Parameter(torch.randn(1, 1, slot_dim) * 0.02)
@@ -189,19 +202,22 @@ class ActionDecoder(nn.Module):
             attention_mask = self_only_attention_mask(num_slots + int(has_text_token) + 1)
         self.register_buffer("attention_mask", attention_mask, persistent=False)
         head_input = config.num_frames * slot_dim if config.grouping == "time" else slot_dim
-        self.head = nn.Linear(head_input, action_dim)
+        self.head = nn.Linear(head_input + read_out_dim, action_dim)
 
     def forward(self, slots: Tensor, text: Tensor | None = None) -> Tensor:
         self._check_inputs(slots, text)
         if self.config.architecture == "mlp":
-            features = slots.flatten(1)
+            features = [slots.flatten(1)]
+            if self.config.instruction_queries:
+                features.append(self._read_out(slots, text))
             if self.config.use_instruction:
-                features = torch.cat([features, text], dim=-1)
-            return self.mlp(features)
+                features.append(text)
+            return self.mlp(torch.cat(features, dim=-1))
 
         batch_size, num_frames, num_slots, slot_dim = slots.shape
         if self.config.slot_identity:
             slots = slots + self.slot_embedding[None, None]
+        read_outs = [self._read_out(slots, text)] if self.config.instruction_queries else []
         if self.config.grouping == "time":
             sequences = slots.reshape(batch_size * num_frames, num_slots, slot_dim)
         else:
@@ -224,8 +240,17 @@ class ActionDecoder(nn.Module):
             outputs = self.transformer(tokens, instruction, tgt_mask=self.attention_mask)
         action_features = outputs[:, -1].reshape(batch_size, groups_per_sample, slot_dim)
         if self.config.grouping == "time":
-            return self.head(action_features.flatten(1))
-        return self.head(action_features.mean(dim=1))
+            action_features = action_features.flatten(1)
+        else:
+            action_features = action_features.mean(dim=1)
+        return self.head(torch.cat([action_features, *read_outs], dim=-1))
+
+    def _read_out(self, slots: Tensor, text: Tensor) -> Tensor:
+        """(B, F, K, D) slots -> (B, F * instruction_queries * D): each query's softmax-weighted slot, per frame."""
+        batch_size, num_frames, _, slot_dim = slots.shape
+        queries = self.queries(text).reshape(batch_size, 1, self.config.instruction_queries, slot_dim)
+        weights = torch.softmax(queries @ slots.transpose(2, 3) / slot_dim**0.5, dim=-1)  # (B, F, queries, K)
+        return (weights @ slots).reshape(batch_size, -1)
 
     def _check_inputs(self, slots: Tensor, text: Tensor | None):
         expected = (self.config.num_frames, self.num_slots, self.slot_dim)
@@ -235,11 +260,12 @@ class ActionDecoder(nn.Module):
                 f"F = num_past ({self.config.num_past}) + 1 + num_future ({self.config.num_future}), "
                 f"got shape {tuple(slots.shape)}"
             )
-        if not self.config.use_instruction:
+        if not self.config.reads_instruction:
             return
         if text is None:
             raise ValueError(
-                "ActionDecoder was built with use_instruction=True: pass the instruction embedding (B, Dt)"
+                "ActionDecoder was built with use_instruction=True or instruction_queries > 0: pass the instruction "
+                "embedding (B, Dt)"
             )
         if text.shape != (slots.shape[0], self.text_dim):
             raise ValueError(
