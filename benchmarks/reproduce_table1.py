@@ -1,12 +1,15 @@
 """`make reproduce`: the paper's Table 1 on a CPU, through the commands a user types (issue 5's experiment).
 
      1. `slotwm-data collect`: scripted-oracle block2block demos, 4 blocks, 64x64 (--demos)
-     2. lerobot-train SAVi (configs/cpu/savi.json)
+     2. lerobot-train SAVi (configs/cpu/savi.json), then fine-tune it on 8-frame clips
+        (configs/cpu/savi_long_clips.json: slots trained on short clips lose their objects after them,
+        benchmarks/RESULTS_cpu_recipe.md Finding 8)
      3. `slotwm-quality savi`: FG-ARI and mBO of its slots on held-out episodes
      4. `slotwm-data extract-slots`
      5. lerobot-train the world model (configs/cpu/world_model.json), then `slotwm-quality world-model`
      6. lerobot-train the action decoder (configs/cpu/action_decoder.json) four times: 10 future steps (ours, the
-        paper's default), 0 future steps + the instruction (ours without the world model), 1 and 5
+        paper's default), 0 future steps + the instruction (ours without the world model), 1 and 5; and ours with the
+        instruction's queries reading slots (not in the paper)
      7. lerobot-train LeRobot's Diffusion Policy and ACT on the same demos, for the wall time steps 2, 5 and 6-ours
         took together (or --baseline-minutes), turned into steps by a short measured probe of each
      8. `select_action` milliseconds of every policy (benchmarks/select_action_latency.py)
@@ -21,9 +24,9 @@ Everything goes under --out. A step whose result exists is skipped, an interrupt
 last checkpoint, so rerunning the same command continues an interrupted experiment. `steps.jsonl` records every
 command with its wall time. A quick run of the whole pipeline (minutes, numbers meaningless):
 
-    python benchmarks/reproduce_table1.py --out /tmp/r_smoke --demos 4 --savi-steps 2 --world-model-steps 2 \
-        --action-decoder-steps 2 --baseline-minutes 0.2 --probe-steps 3 --episodes 2 --episode-length 30 \
-        --quality-episodes 1
+    python benchmarks/reproduce_table1.py --out /tmp/r_smoke --demos 4 --savi-steps 2 --savi-long-clips-steps 2 \
+        --world-model-steps 2 --action-decoder-steps 2 --baseline-minutes 0.2 --probe-steps 3 --episodes 2 \
+        --episode-length 30 --quality-episodes 1
 """
 
 import argparse
@@ -71,7 +74,11 @@ ACTION_DECODER_FLAGS = {
     "no_world_model": ["--policy.action_decoder.num_future=0", "--policy.action_decoder.use_instruction=true"],
     "future_1": ["--policy.action_decoder.num_future=1"],
     "future_5": ["--policy.action_decoder.num_future=5"],
-}
+    "instruction_queries": [
+        "--policy.action_decoder.num_future=10", "--policy.action_decoder.instruction_queries=2",
+        "--policy.action_decoder.slot_identity=true",
+    ],
+}  # fmt: skip
 # LeRobot's policies, from scratch (nothing can be downloaded) at 64x64; why each choice: table1_report.setup_section.
 BASELINE_FLAGS = {
     "diffusion": [
@@ -87,7 +94,9 @@ BASELINE_FLAGS = {
 # An interrupted baseline run loses at most this fraction of its steps (a DP checkpoint is about 3 GB).
 BASELINE_CHECKPOINTS = 3
 # Our training runs whose wall times, added up, are the baselines' budget.
-OUR_TRAINING = ("savi", "world_model", "ours")
+OUR_TRAINING = ("savi", "savi_long_clips", "world_model", "ours")
+# The SAVi that every later step uses: the one fine-tuned on longer clips.
+FINAL_SAVI = "savi_long_clips"
 
 
 def now() -> str:
@@ -157,25 +166,29 @@ class Experiment:
 
     def train_savi(self) -> None:
         self.train_stage("savi", "2. train SAVi", "savi", self.layout.demos, DEMOS_REPO_ID, self.args.savi_steps)
+        self.train_stage(
+            "savi_long_clips", "2. fine-tune SAVi on longer clips", "savi_long_clips", self.layout.demos,
+            DEMOS_REPO_ID, self.args.savi_long_clips_steps, f"--policy.init_from={self.layout.checkpoint('savi')}",
+        )  # fmt: skip
 
     def savi_quality(self) -> None:
         out = self.layout.quality("savi")
         self.run("quality_savi", "3. SAVi quality", out, [
-            str(BIN / "slotwm-quality"), "savi", f"--checkpoint={self.layout.checkpoint('savi')}", f"--out={out}",
+            str(BIN / "slotwm-quality"), "savi", f"--checkpoint={self.layout.checkpoint(FINAL_SAVI)}", f"--out={out}",
             f"--episodes={self.args.quality_episodes}", "--device=cpu",
         ])  # fmt: skip
 
     def extract_slots(self) -> None:
         layout = self.layout
         command = extract_slots_command(
-            layout.checkpoint("savi"), layout.demos, DEMOS_REPO_ID, layout.slots, SLOTS_REPO_ID
+            layout.checkpoint(FINAL_SAVI), layout.demos, DEMOS_REPO_ID, layout.slots, SLOTS_REPO_ID
         )
         self.run("extract_slots", "4. extract slots", layout.slots, command)
 
     def train_world_model(self) -> None:
         self.train_stage(
             "world_model", "5. train the world model", "world_model", self.layout.slots, SLOTS_REPO_ID,
-            self.args.world_model_steps, f"--policy.init_from={self.layout.checkpoint('savi')}",
+            self.args.world_model_steps, f"--policy.init_from={self.layout.checkpoint(FINAL_SAVI)}",
         )  # fmt: skip
         out = self.layout.quality("world_model")
         self.run("quality_world_model", "5. world-model imagination", out, [
@@ -338,6 +351,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--out", type=Path, default=Path("outputs/reproduce"), help="folder for everything")
     parser.add_argument("--demos", type=int, default=200, help="oracle block2block demos to train on")
     parser.add_argument("--savi-steps", type=int, default=None, help="default: configs/cpu/savi.json's steps")
+    parser.add_argument(
+        "--savi-long-clips-steps", type=int, default=None, help="default: configs/cpu/savi_long_clips.json's steps"
+    )
     parser.add_argument("--world-model-steps", type=int, default=None, help="default: the config's steps")
     parser.add_argument("--action-decoder-steps", type=int, default=None, help="default: the config's (each row)")
     parser.add_argument(
@@ -359,8 +375,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--columns", nargs="+", choices=list(COLUMNS), default=list(COLUMNS), help="columns to run")
     parser.add_argument("--dry-run", action="store_true", help="print the commands that would run, run nothing")
     args = parser.parse_args(argv)
-    for flag in ("demos", "savi_steps", "world_model_steps", "action_decoder_steps", "baseline_batch_size",
-                 "episodes", "eval_batch_size", "episode_length", "quality_episodes", "latency_calls"):  # fmt: skip
+    for flag in ("demos", "savi_steps", "savi_long_clips_steps", "world_model_steps", "action_decoder_steps",
+                 "baseline_batch_size", "episodes", "eval_batch_size", "episode_length", "quality_episodes",
+                 "latency_calls"):  # fmt: skip
         value = getattr(args, flag)
         if value is not None and value < 1:
             parser.error(f"--{flag.replace('_', '-')} must be at least 1, got {value}")

@@ -27,10 +27,11 @@ ROWS = {
     "no_world_model": "ours w/o world model (0 future steps + instruction)",
     "future_1": "1 future step",
     "future_5": "5 future steps",
+    "instruction_queries": "ours + the instruction's queries over slots (not in the paper)",
     "diffusion": "Diffusion Policy (LeRobot)",
     "act": "ACT (LeRobot)",
 }
-SLOTWM_ROWS = ("ours", "no_world_model", "future_1", "future_5")
+SLOTWM_ROWS = ("ours", "no_world_model", "future_1", "future_5", "instruction_queries")
 BASELINE_ROWS = ("diffusion", "act")
 
 
@@ -227,6 +228,7 @@ def training_runs() -> dict[str, str]:
     """Training run -> label, in training order."""
     return {
         "savi": "SAVi",
+        "savi_long_clips": "SAVi, fine-tuned on 8-frame clips",
         "world_model": "world model",
         **{row: f"action decoder, {ROWS[row]}" for row in SLOTWM_ROWS},
         **{row: ROWS[row] for row in BASELINE_ROWS},
@@ -460,6 +462,7 @@ PLOT_COLOURS = {
     "no_world_model": (148, 103, 189),
     "future_1": (255, 127, 14),
     "future_5": (44, 160, 44),
+    "instruction_queries": (23, 190, 207),
     "diffusion": (31, 119, 180),
     "act": (140, 86, 75),
 }

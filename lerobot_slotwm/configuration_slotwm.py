@@ -47,6 +47,7 @@ class SlotWMConfig(PreTrainedConfig):
         stage: which of the three models this run trains ("savi", "world_model", "action_decoder").
         init_from: checkpoint of the previous stage (folder or hub id). Required for world_model and
             action_decoder; ignored when the policy is loaded with `from_pretrained` (the weights come from there).
+            For the savi stage, optional: a SAVi checkpoint to fine-tune (e.g. on longer clips, `savi.clip_len`).
         image_key: the camera feature SAVi reads (dataset and env).
         slots_key: the per-frame slots feature of a slots dataset (K x D float32).
         object_locations_key: the per-frame image positions of the blocks and the pusher ((row, column) in [0, 1],

@@ -65,7 +65,9 @@ class SlotWMPolicy(PreTrainedPolicy):
             self.action_decoder = ActionDecoder(
                 config.action_decoder, config.savi.slot_dim, self.text_encoder.dim, action_dim, config.savi.num_slots
             )
-        if config.stage != "savi" and not _loading_pretrained.get():
+        if config.stage == "savi" and config.init_from is not None and not _loading_pretrained.get():
+            self._load_previous_stage(config.init_from)  # fine-tuning a SAVi, e.g. on longer clips
+        elif config.stage != "savi" and not _loading_pretrained.get():
             if config.init_from is None:
                 previous = STAGES[STAGES.index(config.stage) - 1]
                 raise ValueError(
@@ -107,21 +109,25 @@ class SlotWMPolicy(PreTrainedPolicy):
         return self.trained_module().parameters()
 
     def _load_previous_stage(self, init_from: str) -> None:
-        """Copy the trained modules of an earlier stage's checkpoint, after checking it fits this config."""
+        """Copy the trained modules of an earlier stage's checkpoint, after checking it fits this config (the savi
+        stage copies the checkpoint's SAVi itself, to fine-tune it with other training fields)."""
         previous, state = read_checkpoint(init_from)
-        needed = STAGE_MODULES[self.config.stage][:-1]
+        fine_tune = self.config.stage == "savi"
+        needed = STAGE_MODULES[self.config.stage] if fine_tune else STAGE_MODULES[self.config.stage][:-1]
         if not set(needed) <= set(STAGE_MODULES[previous.stage]):
             raise ValueError(
                 f"--policy.init_from={init_from} is a stage {previous.stage!r} checkpoint, which has no trained "
                 f"{needed[-1]}; --policy.stage={self.config.stage} needs the checkpoint of stage {needed[-1]!r}"
             )
-        for name in SAVI_TRAINING_FIELDS:
-            setattr(self.config.savi, name, getattr(previous.savi, name))
+        if not fine_tune:
+            for name in SAVI_TRAINING_FIELDS:
+                setattr(self.config.savi, name, getattr(previous.savi, name))
         mismatches = [
             f"--policy.{sub}.{name}={value!r} (checkpoint) vs {getattr(getattr(self.config, sub), name)!r} (here)"
             for sub in needed
             for name, value in vars(getattr(previous, sub)).items()
             if getattr(getattr(self.config, sub), name) != value
+            and not (sub == "savi" and name in SAVI_TRAINING_FIELDS)
         ]
         if "world_model" in needed and previous.text_encoder != self.config.text_encoder:
             mismatches.append(

@@ -1,4 +1,4 @@
-"""The whole pipeline through the commands a user types: collect -> lerobot-train (savi) -> extract-slots ->
+"""The whole pipeline through the commands a user types: collect -> lerobot-train (savi, twice) -> extract-slots ->
 lerobot-train (world_model) -> lerobot-train (action_decoder) -> lerobot-eval on our simulator. Tiny sizes, a few
 steps each: this checks that the pieces fit together, not that the policy is good (that is a benchmark)."""
 
@@ -63,7 +63,12 @@ def oracle_demos(tmp_path_factory) -> Path:
 
 
 def test_three_stages_train_with_lerobot_train_and_the_result_runs_in_lerobot_eval(oracle_demos, tmp_path, tiny_t5):
-    savi = train("savi", oracle_demos, tmp_path / "savi")
+    first_savi = train("savi", oracle_demos, tmp_path / "savi")
+    # Fine-tuned on longer clips; the later stages' configs keep saying the first clip length, and need not.
+    savi = train(
+        "savi_long_clips", oracle_demos, tmp_path / "savi_long", f"--policy.init_from={first_savi}",
+        "--policy.savi.clip_len=4",
+    )  # fmt: skip
 
     slots_root = tmp_path / "slots"
     run([str(BIN / "slotwm-data"), "extract-slots", f"--savi={savi}", "--dataset-repo-id=local/demos",

@@ -157,6 +157,17 @@ def test_later_stages_take_savis_training_only_fields_from_the_checkpoint(stage_
     assert SlotWMPolicy(config).config.savi.clip_len == 3
 
 
+def test_savi_stage_fine_tunes_a_savi_checkpoint_on_other_clips(stage_checkpoints, tiny_t5):
+    root, _, policies = stage_checkpoints
+    config = make_config("savi", tiny_t5, init_from=root / "savi", savi=tiny_savi(clip_len=7))
+    fine_tuned = SlotWMPolicy(config)
+    assert fine_tuned.config.savi.clip_len == 7
+    for name, tensor in policies["savi"].savi.state_dict().items():
+        assert torch.equal(fine_tuned.savi.state_dict()[name], tensor), name
+    with pytest.raises(ValueError, match=r"--policy.savi.slot_mlp_dim=32 \(checkpoint\) vs 8"):
+        SlotWMPolicy(make_config("savi", tiny_t5, init_from=root / "savi", savi=tiny_savi(slot_mlp_dim=8)))
+
+
 def test_world_model_stage_on_a_dataset_without_slots_says_how_to_make_one(tiny_t5):
     image = {"observation.images.rgb": PolicyFeature(type=FeatureType.VISUAL, shape=(3, SIZE, SIZE))}
     with pytest.raises(ValueError, match="extract-slots"):
