@@ -197,9 +197,10 @@ class Experiment:
         ])  # fmt: skip
 
     def train_action_decoders(self) -> None:
-        """Ours first: its wall time is part of the baselines' budget."""
+        """Ours first, also when its row is not asked for but a baseline's budget needs its wall time."""
+        budget_needs_ours = self.args.baseline_minutes is None and set(self.args.rows) & set(BASELINE_ROWS)
         for row, flags in ACTION_DECODER_FLAGS.items():
-            if row == "ours" or row in self.args.rows:
+            if row in self.args.rows or (row == "ours" and budget_needs_ours):
                 self.train_stage(
                     row, f"6. train the action decoder, {ROWS[row]}", "action_decoder", self.layout.slots,
                     SLOTS_REPO_ID, self.args.action_decoder_steps,
@@ -319,15 +320,25 @@ def cpu_model() -> str:
 
 @contextmanager
 def recorded_run(layout: Layout):
-    """Append this invocation (start, end, load averages, settings of the OpenMP threads) to machine.json."""
-    machine = read_json(layout.machine) or {"runs": []}
-    machine.update(nproc=len(os.sched_getaffinity(0)), cpu_model=cpu_model())
-    machine.update(omp_num_threads=os.environ.get("OMP_NUM_THREADS", "unset"))
-    machine.update(omp_wait_policy=os.environ.get("OMP_WAIT_POLICY", "unset"))
-    run = {"start": now(), "loadavg_start": os.getloadavg(), "argv": sys.argv}
-    machine["runs"].append(run)
+    """Append this invocation (start, end, load averages, settings of the OpenMP threads) to machine.json.
+
+    Invocations side by side on one --out each rewrite only their own entry (matched by start time and process)."""
+    run = {"start": now(), "pid": os.getpid(), "loadavg_start": os.getloadavg(), "argv": sys.argv}
 
     def save():
+        machine = read_json(layout.machine) or {"runs": []}
+        machine.update(nproc=len(os.sched_getaffinity(0)), cpu_model=cpu_model())
+        machine.update(omp_num_threads=os.environ.get("OMP_NUM_THREADS", "unset"))
+        machine.update(omp_wait_policy=os.environ.get("OMP_WAIT_POLICY", "unset"))
+        mine = [
+            i
+            for i, entry in enumerate(machine["runs"])
+            if (entry["start"], entry["argv"]) == (run["start"], run["argv"])
+        ]
+        if mine:
+            machine["runs"][mine[0]] = run
+        else:
+            machine["runs"].append(run)
         layout.machine.write_text(json.dumps(machine, indent=2) + "\n")
 
     save()
