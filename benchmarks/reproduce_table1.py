@@ -333,7 +333,7 @@ def recorded_run(layout: Layout):
         mine = [
             i
             for i, entry in enumerate(machine["runs"])
-            if (entry["start"], entry["argv"]) == (run["start"], run["argv"])
+            if (entry["start"], entry.get("pid")) == (run["start"], run["pid"])
         ]
         if mine:
             machine["runs"][mine[0]] = run
