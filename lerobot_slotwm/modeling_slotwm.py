@@ -65,16 +65,14 @@ class SlotWMPolicy(PreTrainedPolicy):
             self.action_decoder = ActionDecoder(
                 config.action_decoder, config.savi.slot_dim, self.text_encoder.dim, action_dim, config.savi.num_slots
             )
-        if config.stage == "savi" and config.init_from is not None and not _loading_pretrained.get():
-            self._load_previous_stage(config.init_from)  # fine-tuning a SAVi, e.g. on longer clips
-        elif config.stage != "savi" and not _loading_pretrained.get():
-            if config.init_from is None:
-                previous = STAGES[STAGES.index(config.stage) - 1]
-                raise ValueError(
-                    f"--policy.stage={config.stage} starts from a trained {previous}: pass its checkpoint with "
-                    f"--policy.init_from=<outputs/.../checkpoints/last/pretrained_model or a hub id>"
-                )
-            self._load_previous_stage(config.init_from)
+        if config.init_from is None and config.stage != "savi" and not _loading_pretrained.get():
+            previous = STAGES[STAGES.index(config.stage) - 1]
+            raise ValueError(
+                f"--policy.stage={config.stage} starts from a trained {previous}: pass its checkpoint with "
+                f"--policy.init_from=<outputs/.../checkpoints/last/pretrained_model or a hub id>"
+            )
+        if config.init_from is not None and not _loading_pretrained.get():
+            self._load_previous_stage(config.init_from)  # for the savi stage: fine-tuning a SAVi
         for module in self.frozen_modules():
             module.requires_grad_(False)
         self.train()
