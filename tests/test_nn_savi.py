@@ -108,6 +108,21 @@ def test_predictor_runs_before_every_frame_but_the_first():
     assert not torch.allclose(before[:, 1], after[:, 1], atol=1e-4)
 
 
+@pytest.mark.parametrize("residual", [False, True])
+def test_residual_predictor_adds_the_lstm_correction_to_the_transformer_output(residual):
+    torch.manual_seed(0)
+    predictor = SAVi(tiny_config(predictor_residual=residual)).predictor
+    with torch.no_grad():
+        predictor.lstm_out.weight.zero_()
+        predictor.lstm_out.bias.fill_(0.25)
+        slots = torch.randn(2, 3, 16)
+        state = torch.zeros(2 * 3, 16)
+        predicted, _, _ = predictor(slots, state, state.clone())
+        transformed = predictor.transformer(slots)
+    expected = transformed + 0.25 if residual else torch.full_like(transformed, 0.25)
+    assert torch.allclose(predicted, expected, atol=1e-6)
+
+
 def test_encoding_is_causal_over_time():
     model = SAVi(tiny_config())
     video = moving_squares_video(1, 3, 16)
@@ -153,6 +168,7 @@ def test_wrong_image_size_is_a_clear_error():
         (dict(decoder_resolution=32), "decoder_resolution must be between 1 and image_size=16"),
         (dict(num_conditioned_slots=4), "num_conditioned_slots must be between 0 and num_slots=3, got 4"),
         (dict(position_loss_weight=1.0), "position_loss_weight needs num_conditioned_slots > 0"),
+        (dict(predictor_residual=True, predictor_lstm=False), "predictor_residual needs predictor_lstm=True"),
     ],
 )
 def test_bad_config_is_a_clear_error(overrides, message):

@@ -54,6 +54,9 @@ class SAViConfig:
     predictor_ff_dim: int = 512
     predictor_lstm: bool = True
     predictor_lstm_dim: int = 256
+    # Not in the paper, off by default. The LSTM's Linear output is added to the transformer's output (slot +
+    # correction) instead of replacing it, so a slot need not be rebuilt from the LSTM state at every frame.
+    predictor_residual: bool = False
     decoder_kind: str = "broadcast"
     # Side of the grid each slot is broadcast to. None applies the paper's rule: image_size / 8.
     decoder_broadcast_size: int | None = None
@@ -120,6 +123,11 @@ class SAViConfig:
             )
         if self.position_loss_weight < 0 or self.saturation_loss_weight < 0:
             raise ValueError("SAViConfig.position_loss_weight and saturation_loss_weight must be >= 0")
+        if self.predictor_residual and not self.predictor_lstm:
+            raise ValueError(
+                "SAViConfig.predictor_residual needs predictor_lstm=True (without the LSTM the predictor is the "
+                "transformer, residual already)"
+            )
         if self.slot_dim % self.predictor_num_heads != 0:
             raise ValueError(
                 f"SAViConfig.slot_dim={self.slot_dim} must be divisible by "
@@ -282,6 +290,7 @@ class SlotPredictor(nn.Module):
             self.lstm_out = nn.Linear(config.predictor_lstm_dim, config.slot_dim)
         else:
             self.lstm = None
+        self.residual = config.predictor_residual
 
     def forward(
         self, slots: Tensor, lstm_hidden: Tensor | None, lstm_cell: Tensor | None
@@ -291,8 +300,8 @@ class SlotPredictor(nn.Module):
             return predicted, None, None
         batch_size, num_slots, slot_dim = predicted.shape
         lstm_hidden, lstm_cell = self.lstm(predicted.reshape(-1, slot_dim), (lstm_hidden, lstm_cell))
-        predicted = self.lstm_out(lstm_hidden).reshape(batch_size, num_slots, slot_dim)
-        return predicted, lstm_hidden, lstm_cell
+        correction = self.lstm_out(lstm_hidden).reshape(batch_size, num_slots, slot_dim)
+        return (predicted + correction if self.residual else correction), lstm_hidden, lstm_cell
 
 
 class SpatialBroadcastDecoder(nn.Module):
