@@ -42,7 +42,7 @@ STAGE_MODULES = {
 }
 # SAVi fields that only shape its own training (the clips it saw, its loss), not its weights: a later stage takes
 # them from its init_from checkpoint, so its configs need not repeat them and its saved config says how SAVi trained.
-SAVI_TRAINING_FIELDS = ("clip_len", "saturation_loss_weight", "learned_slot_colour_penalty")
+SAVI_TRAINING_FIELDS = ("clip_len", "saturation_loss_weight")
 
 
 class SlotWMPolicy(PreTrainedPolicy):
@@ -157,8 +157,6 @@ class SlotWMPolicy(PreTrainedPolicy):
         logs = {"recon_loss": _masked_mean(out["recon_error"], is_pad).item()}
         if "position_error" in out:
             logs["position_loss"] = _masked_mean(out["position_error"], is_pad).item()
-        if "learned_slot_colour_share" in out:
-            logs["learned_slot_colour_share"] = _masked_mean(out["learned_slot_colour_share"], is_pad).item()
         return loss, logs
 
     def _world_model_loss(self, batch):

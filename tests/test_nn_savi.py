@@ -169,8 +169,6 @@ def test_wrong_image_size_is_a_clear_error():
         (dict(num_conditioned_slots=4), "num_conditioned_slots must be between 0 and num_slots=3, got 4"),
         (dict(position_loss_weight=1.0), "position_loss_weight needs num_conditioned_slots > 0"),
         (dict(predictor_residual=True, predictor_lstm=False), "predictor_residual needs predictor_lstm=True"),
-        (dict(learned_slot_colour_penalty=1.0), "learned_slot_colour_penalty needs both conditioned and learned"),
-        (dict(learned_slot_colour_penalty=-1.0), "learned_slot_colour_penalty must be >= 0"),
     ],
 )
 def test_bad_config_is_a_clear_error(overrides, message):
@@ -268,19 +266,3 @@ def test_position_loss_falls_with_the_reconstruction_when_overfitting_a_tiny_bat
     assert model.read_locations(out["slots"][0, 0]).shape == (2, 2)
     with pytest.raises(ValueError, match="read_locations needs a SAVi trained with SAViConfig.position_loss_weight"):
         SAVi(tiny_config(num_conditioned_slots=2)).read_locations(out["slots"])
-
-
-def test_colour_penalty_is_the_learned_slots_share_of_the_coloured_pixels():
-    video = moving_squares_video(1, 2, 16)  # 2 coloured 4 x 4 squares per frame on grey
-    positions = square_positions(video)
-    model = SAVi(tiny_config(num_conditioned_slots=2, learned_slot_colour_penalty=2.0))
-    masks = torch.zeros(1, 2, 3, 1, 16, 16)
-    masks[:, :, 2] = 1.0  # the learned slot (index 2) takes every pixel ...
-    red = (video[:, :, 0] == 1.0) & (video[:, :, 2] == -1.0)
-    masks[:, :, 2, 0][red] = 0.0  # ... but the red square's, which go to conditioned slot 0
-    masks[:, :, 0, 0][red] = 1.0
-    model.decode = lambda slots: (video, masks)  # a perfect reconstruction: the loss is the penalty alone
-    out = model(video, positions)
-    assert torch.allclose(out["learned_slot_colour_share"], torch.full((1, 2), 0.5))  # the blue square's 16 of 32
-    assert out["loss"].item() == pytest.approx(2.0 * 0.5)
-    assert "learned_slot_colour_share" not in SAVi(tiny_config(num_conditioned_slots=2))(video, positions)

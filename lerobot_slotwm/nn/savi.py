@@ -78,10 +78,6 @@ class SAViConfig:
     # Not in the paper, off by default. Per-pixel weight 1 + w * saturation of the target (max - min of RGB in
     # [0, 1]), normalised to mean 1 per frame: the coloured blocks count w/2 times more than the grey board.
     saturation_loss_weight: float = 0.0
-    # Not in the paper, off by default. Weight of a loss on the learned (not conditioned) slots' share of the strongly
-    # coloured pixels (saturation > COLOURED_SATURATION: the blocks, not the board, floor or arm), so that a background
-    # slot cannot draw the blocks and take their pixels from the conditioned slots.
-    learned_slot_colour_penalty: float = 0.0
 
     def __post_init__(self):
         for name in ("num_slots", "slot_dim", "image_size", "num_iterations", "predictor_num_layers", "clip_len"):
@@ -125,15 +121,8 @@ class SAViConfig:
             raise ValueError(
                 "SAViConfig.position_loss_weight needs num_conditioned_slots > 0 (it reads the conditioned slots)"
             )
-        if min(self.position_loss_weight, self.saturation_loss_weight, self.learned_slot_colour_penalty) < 0:
-            raise ValueError(
-                "SAViConfig.position_loss_weight, saturation_loss_weight and learned_slot_colour_penalty must be >= 0"
-            )
-        if self.learned_slot_colour_penalty and not 0 < self.num_conditioned_slots < self.num_slots:
-            raise ValueError(
-                "SAViConfig.learned_slot_colour_penalty needs both conditioned and learned slots "
-                f"(0 < num_conditioned_slots < num_slots={self.num_slots}), got {self.num_conditioned_slots}"
-            )
+        if self.position_loss_weight < 0 or self.saturation_loss_weight < 0:
+            raise ValueError("SAViConfig.position_loss_weight and saturation_loss_weight must be >= 0")
         if self.predictor_residual and not self.predictor_lstm:
             raise ValueError(
                 "SAViConfig.predictor_residual needs predictor_lstm=True (without the LSTM the predictor is the "
@@ -360,11 +349,6 @@ class SpatialBroadcastDecoder(nn.Module):
         return decoded
 
 
-# Saturation above which a pixel counts as a coloured block: the blocks' pixels are at ~0.45, the light-blue floor at
-# 0.24, the board and the arm at ~0 (64 x 64 renders of the simulator).
-COLOURED_SATURATION = 0.3
-
-
 def saturation(images: Tensor) -> Tensor:
     """(..., 3, H, W) in [-1, 1] -> (..., 1, H, W): max - min over RGB in [0, 1], ~0 for grey, ~0.45 for a block."""
     rgb = (images + 1) / 2
@@ -454,8 +438,7 @@ class SAVi(nn.Module):
 
         `positions` (B, T, num_conditioned_slots, 2): the objects' (y, x) in every frame; a conditioned SAVi
         starts from frame 0's, the position loss (if weighted) reads all. "frame_loss" (B, T) is the training loss
-        of each frame (reconstruction, saturation-weighted if set, plus the weighted position error and learned slots'
-        colour share), "loss" its mean.
+        of each frame (reconstruction, saturation-weighted if set, plus the weighted position error), "loss" its mean.
         """
         config = self.config
         if config.num_conditioned_slots:
@@ -481,12 +464,6 @@ class SAVi(nn.Module):
             read_out = self.read_locations(slots)
             out["position_error"] = (read_out - positions).pow(2).mean(dim=(2, 3))
             frame_loss = frame_loss + config.position_loss_weight * out["position_error"]
-        if config.learned_slot_colour_penalty:
-            coloured = (saturation(video) > COLOURED_SATURATION).float()  # (B, T, 1, H, W)
-            learned_mask = masks[:, :, config.num_conditioned_slots :].sum(dim=2)  # (B, T, 1, H, W)
-            share = (learned_mask * coloured).sum(dim=(2, 3, 4)) / coloured.sum(dim=(2, 3, 4)).clamp(min=1)
-            out["learned_slot_colour_share"] = share
-            frame_loss = frame_loss + config.learned_slot_colour_penalty * share
         out["frame_loss"] = frame_loss
         out["loss"] = frame_loss.mean()
         return out
