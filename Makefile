@@ -7,6 +7,8 @@ VENV := .venv
 PY := $(VENV)/bin/python
 PIP_FLAGS := --timeout 20 --retries 10
 STAMP := $(VENV)/.installed
+# The bench extra (diffusers, for LeRobot's Diffusion Policy row of make reproduce) on top of the test set-up.
+BENCH_STAMP := $(VENV)/.installed-bench
 # Idle OpenMP threads sleep instead of spinning: on 2 cores shared with simulator processes, spinning threads made
 # torch 10-40x slower (benchmarks/RESULTS_speed.md).
 export OMP_WAIT_POLICY := PASSIVE
@@ -22,6 +24,10 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+$(BENCH_STAMP): $(STAMP)
+	$(PY) -m pip install $(PIP_FLAGS) -e '.[test,bench]'
+	@touch $(BENCH_STAMP)
+
 # Style first (seconds): pyproject.toml's [tool.ruff] rules and formatting; `ruff format .` fixes the latter.
 lint: $(STAMP)
 	$(PY) -m ruff check .
@@ -35,7 +41,7 @@ demo: $(STAMP)
 
 # Issue 5's whole experiment (hours on 2 CPU cores; rerun the same command to continue an interrupted one). Flags:
 # make reproduce REPRODUCE_FLAGS="--episodes 50 --out outputs/reproduce50" (see benchmarks/reproduce_table1.py --help).
-reproduce: $(STAMP)
+reproduce: $(BENCH_STAMP)
 	HF_HUB_OFFLINE=1 OMP_NUM_THREADS=1 $(PY) benchmarks/reproduce_table1.py $(REPRODUCE_FLAGS)
 
 clean:

@@ -31,6 +31,7 @@ command with its wall time. A quick run of the whole pipeline (minutes, numbers 
 
 import argparse
 import datetime
+import importlib.util
 import json
 import math
 import os
@@ -396,6 +397,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error(f"--probe-steps must be at least 2 (its first step is left out), got {args.probe_steps}")
     if args.baseline_minutes is not None and args.baseline_minutes <= 0:
         parser.error(f"--baseline-minutes must be positive, got {args.baseline_minutes}")
+    if "diffusion" in args.rows and importlib.util.find_spec("diffusers") is None:
+        parser.error(
+            "--rows diffusion needs the diffusers package, which LeRobot's Diffusion Policy imports: "
+            "pip install -e '.[bench]' (make reproduce installs it)"
+        )
     return args
 
 

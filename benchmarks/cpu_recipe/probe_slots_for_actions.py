@@ -5,8 +5,10 @@ a slot dataset (`slotwm-data extract-slots` output, which carries the object loc
   locations  the simulator's exact object locations + effector state + instruction embedding,
   slots      the current frame's slots (flattened in slot order) + effector state + instruction,
   slots_only the slots + instruction (what the paper's 0-future decoder sees),
+  state      effector state + instruction, no objects at all: what the others must beat,
   readout    (with --savi) the SAVi's own position read-out of each conditioned slot + effector state +
              instruction: the locations as the slots hold them,
+  readout_blocks (with --savi) as readout, the blocks' slots only (the effector is in the state already),
 scored on the last 10 % of episodes. If `slots` is as good as `locations`, the slots are not what holds
 the action decoder back.
 
@@ -55,6 +57,7 @@ def main():
         "locations": np.concatenate([locations, state, instruction], axis=1),
         "slots": np.concatenate([slots, state, instruction], axis=1),
         "slots_only": np.concatenate([slots, instruction], axis=1),
+        "state": np.concatenate([state, instruction], axis=1),
     }
     if args.savi is not None:
         # Imported after reading the parquet files: it imports lerobot.datasets, whose pandas extension dtype
@@ -69,6 +72,8 @@ def main():
         read_out_error = float(np.abs(readout - locations).mean())
         print(f"read-out vs true locations: mean abs error {read_out_error:.4f}")
         inputs["readout"] = np.concatenate([readout, state, instruction], axis=1)
+        blocks = 2 * (config.savi.num_conditioned_slots - 1)  # the last conditioned slot is the effector's
+        inputs["readout_blocks"] = np.concatenate([readout[:, :blocks], state, instruction], axis=1)
     action_mean, action_std = actions[~held_out].mean(0), actions[~held_out].std(0) + 1e-6
     y = torch.from_numpy((actions - action_mean) / action_std)
     results = {
