@@ -157,6 +157,9 @@ def test_location_error_is_the_read_outs_distance_from_the_true_locations_per_fr
     scores = score_episode(episode, torch.zeros(2, 3, 12, 18), masks, read_out)
     assert scores["location_error_by_frame"] == pytest.approx([0.0, (0.1 + 0.3) / 4])
     assert scores["location_error"] == pytest.approx(0.05)
+    assert scores["location_error_by_object"] == pytest.approx([(0.1 + 0.3) / 4, 0.0])
+    # Holding frame 0's locations: the first object moved 0.05 in y, the second 0.1 in x, in the second frame.
+    assert scores["still_error_by_object"] == pytest.approx([0.05 / 4, 0.1 / 4])
     assert episode.first_object_locations.tolist() == locations[0].tolist()
 
 
@@ -205,6 +208,7 @@ def test_savi_report_runs_a_conditioned_savi_from_each_episodes_first_object_loc
     assert metrics["num_slots"] == 6 and -1 <= metrics["fg_ari"] <= 1 and 0 < metrics["psnr"] < 60
     # Its position read-out is scored against the simulator's locations, frame by frame.
     assert len(metrics["location_error_by_frame"]) == 2 and metrics["location_error"] > 0
+    assert len(metrics["location_error_by_object"]) == len(metrics["still_error_by_object"]) == 5
 
 
 @pytest.mark.parametrize("stage", ["world_model", "action_decoder"])

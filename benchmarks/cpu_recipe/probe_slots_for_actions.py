@@ -9,6 +9,8 @@ a slot dataset (`slotwm-data extract-slots` output, which carries the object loc
   readout    (with --savi) the SAVi's own position read-out of each conditioned slot + effector state +
              instruction: the locations as the slots hold them,
   readout_blocks (with --savi) as readout, the blocks' slots only (the effector is in the state already),
+  locations_noise_Npx (with --noise-pixels N ...) the exact locations with Gaussian noise of N pixels (at 64 x 64)
+             added to each block coordinate of each frame: how precise a read-out must be,
 scored on the last 10 % of episodes. If `slots` is as good as `locations`, the slots are not what holds
 the action decoder back.
 
@@ -35,6 +37,9 @@ def main():
         "--savi", type=Path, default=None, help="the SAVi checkpoint that made the slots (adds 'readout')"
     )
     parser.add_argument("--inputs", nargs="+", default=None, help="only these inputs (default: all)")
+    parser.add_argument(
+        "--noise-pixels", type=float, nargs="+", default=[], help="add locations_noise_<N>px inputs for these N"
+    )
     parser.add_argument("--steps", type=int, default=8000)
     parser.add_argument("--hidden", type=int, default=512)
     parser.add_argument("--out", type=Path, default=None, help="append a JSON line with the results here")
@@ -59,6 +64,12 @@ def main():
         "slots_only": np.concatenate([slots, instruction], axis=1),
         "state": np.concatenate([state, instruction], axis=1),
     }
+    num_blocks = locations.shape[1] // 2 - 1  # the last location is the pusher's
+    noise = np.random.default_rng(0).standard_normal((len(locations), 2 * num_blocks)).astype(np.float32)
+    for pixels in args.noise_pixels:
+        noisy = locations.copy()
+        noisy[:, : 2 * num_blocks] += pixels / 64 * noise
+        inputs[f"locations_noise_{pixels:g}px"] = np.concatenate([noisy, state, instruction], axis=1)
     if args.savi is not None:
         # Imported after reading the parquet files: it imports lerobot.datasets, whose pandas extension dtype
         # makes pd.concat of these array columns fail.
@@ -70,10 +81,10 @@ def main():
         with torch.no_grad():
             readout = savi.read_locations(per_slot).reshape(len(slots), -1).numpy()
         read_out_error = float(np.abs(readout - locations).mean())
-        print(f"read-out vs true locations: mean abs error {read_out_error:.4f}")
+        blocks_error = float(np.abs(readout - locations)[:, : 2 * num_blocks].mean())
+        print(f"read-out vs true locations: mean abs error {read_out_error:.4f}, blocks only {blocks_error:.4f}")
         inputs["readout"] = np.concatenate([readout, state, instruction], axis=1)
-        blocks = 2 * (config.savi.num_conditioned_slots - 1)  # the last conditioned slot is the effector's
-        inputs["readout_blocks"] = np.concatenate([readout[:, :blocks], state, instruction], axis=1)
+        inputs["readout_blocks"] = np.concatenate([readout[:, : 2 * num_blocks], state, instruction], axis=1)
     action_mean, action_std = actions[~held_out].mean(0), actions[~held_out].std(0) + 1e-6
     y = torch.from_numpy((actions - action_mean) / action_std)
     results = {
@@ -84,6 +95,7 @@ def main():
     }
     if args.savi is not None:
         results["readout_abs_error"] = round(read_out_error, 4)
+        results["readout_blocks_abs_error"] = round(blocks_error, 4)
     for name, features in inputs.items():
         if args.inputs is not None and name not in args.inputs:
             continue

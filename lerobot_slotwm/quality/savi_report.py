@@ -9,7 +9,9 @@ rendered at SAVi's image size (so no resizing is needed):
 - PSNR and SSIM of the reconstructions against the frames;
 - for a SAVi trained with a position read-out (`position_loss_weight` > 0), how far each conditioned slot's read-out
   is from its object's true location ((row, column) / image size, mean absolute error), overall and for each frame
-  index: a slot that loses its object shows as an error that grows with time.
+  index: a slot that loses its object shows as an error that grows with time. Per object too (the blocks in
+  block-set order, then the pusher), beside how far each object moves from its first-frame location: the error of a
+  read-out that never moved, which a slot must beat to be tracking its object at all.
 
 Writes metrics.json (per episode and the means over episodes), slots.png (a few frames of the first episode: frame,
 reconstruction, true segmentation, slot segmentation and what each slot covers) and slots.gif (the same, every frame).
@@ -78,6 +80,8 @@ def savi_report(
         metrics["location_error"] = _mean([episode["location_error"] for episode in per_episode])
         by_frame = np.mean([episode["location_error_by_frame"] for episode in per_episode], axis=0)
         metrics["location_error_by_frame"] = [float(error) for error in by_frame]
+        for name in ("location_error_by_object", "still_error_by_object"):
+            metrics[name] = [float(value) for value in np.mean([episode[name] for episode in per_episode], axis=0)]
     write_json(out_dir / METRICS_FILE, metrics)
     return metrics
 
@@ -124,9 +128,14 @@ def score_episode(
         "ssim": float(ssim(reconstruction, frames).mean()),
     }
     if read_out is not None:
-        error_by_frame = np.abs(read_out - episode.object_locations[:, : read_out.shape[1]]).mean(axis=(1, 2))
-        scores["location_error"] = float(error_by_frame.mean())
-        scores["location_error_by_frame"] = [float(error) for error in error_by_frame]
+        true_locations = episode.object_locations[:, : read_out.shape[1]]
+        error = np.abs(read_out - true_locations).mean(axis=2)  # (T, objects)
+        scores["location_error"] = float(error.mean())
+        scores["location_error_by_frame"] = [float(value) for value in error.mean(axis=1)]
+        scores["location_error_by_object"] = [float(value) for value in error.mean(axis=0)]
+        # What a read-out stuck at frame 0 would score: how far each object moves from where it started.
+        still = np.abs(true_locations - true_locations[0]).mean(axis=2)
+        scores["still_error_by_object"] = [float(value) for value in still.mean(axis=0)]
     return scores
 
 
