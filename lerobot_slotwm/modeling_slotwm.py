@@ -19,7 +19,7 @@ from huggingface_hub import hf_hub_download
 from huggingface_hub.constants import CONFIG_NAME
 from lerobot.configs import PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
-from lerobot.utils.constants import ACTION
+from lerobot.utils.constants import ACTION, OBS_STATE
 from safetensors.torch import load_file
 from torch import Tensor, nn
 
@@ -62,9 +62,11 @@ class SlotWMPolicy(PreTrainedPolicy):
             )
         if config.stage == "action_decoder":
             action_dim = config.action_feature.shape[0] if config.action_feature else 2
+            state_dim = config.robot_state_feature.shape[0] if config.action_decoder.use_state else 0
             self.action_decoder = ActionDecoder(
-                config.action_decoder, config.savi.slot_dim, self.text_encoder.dim, action_dim, config.savi.num_slots
-            )
+                config.action_decoder, config.savi.slot_dim, self.text_encoder.dim, action_dim, config.savi.num_slots,
+                state_dim,
+            )  # fmt: skip
         if config.init_from is None and config.stage != "savi" and not _loading_pretrained.get():
             previous = STAGES[STAGES.index(config.stage) - 1]
             raise ValueError(
@@ -170,7 +172,8 @@ class SlotWMPolicy(PreTrainedPolicy):
         return loss, {"slot_loss": loss.item(), "slot_loss_last_step": per_frame[:, -1].mean().item()}
 
     def _action_decoder_loss(self, batch):
-        predicted = self._decode_action(batch[self.config.slots_key], batch["task"])
+        state = batch[OBS_STATE][:, -1] if self.config.action_decoder.use_state else None  # the current frame's
+        predicted = self._decode_action(batch[self.config.slots_key], batch["task"], state)
         target = batch[ACTION][:, 0]
         per_sample = (predicted - target).pow(2).mean(dim=-1)
         is_pad = batch.get(f"{ACTION}_is_pad")
@@ -206,7 +209,8 @@ class SlotWMPolicy(PreTrainedPolicy):
         if not self._slot_history:
             self._slot_history = [slots] * history_len
         self._slot_history = self._slot_history[1:] + [slots]
-        return self._decode_action(torch.stack(self._slot_history, dim=1), batch["task"])[:, None]
+        state = batch[OBS_STATE] if self.config.action_decoder.use_state else None
+        return self._decode_action(torch.stack(self._slot_history, dim=1), batch["task"], state)[:, None]
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
@@ -232,15 +236,16 @@ class SlotWMPolicy(PreTrainedPolicy):
             self.text_encoder.to(device)
         return self.text_encoder.encode(list(instructions))
 
-    def _decode_action(self, history: Tensor, instructions: list[str]) -> Tensor:
-        """Slots of the last `history` frames (B, T, K, D) -> action (B, action_dim), through the world model."""
+    def _decode_action(self, history: Tensor, instructions: list[str], state: Tensor | None = None) -> Tensor:
+        """Slots of the last `history` frames (B, T, K, D) [+ the current state (B, Ds)] -> action (B, action_dim),
+        through the world model."""
         config = self.config.action_decoder
         text = self._embed(instructions)
         frames = [history[:, history.shape[1] - 1 - config.num_past :]]
         if config.num_future > 0:
             with torch.no_grad():
                 frames.append(self.world_model.rollout(history, text, config.num_future))
-        return self.action_decoder(torch.cat(frames, dim=1), text if config.reads_instruction else None)
+        return self.action_decoder(torch.cat(frames, dim=1), text if config.reads_instruction else None, state)
 
 
 def read_checkpoint(checkpoint: str) -> tuple[SlotWMConfig, dict[str, Tensor]]:

@@ -188,6 +188,31 @@ def test_acting_on_frames_of_another_size_names_the_env_flags(stage_checkpoints)
         policy.select_action({"observation.images.rgb": torch.rand(1, 3, 24, 24), "task": INSTRUCTIONS[:1]})
 
 
+def test_action_decoder_with_use_state_trains_and_acts_on_the_robot_state(stage_checkpoints, tiny_t5):
+    root, _, _ = stage_checkpoints
+    config = make_config("action_decoder", tiny_t5, init_from=root / "world_model")
+    state = PolicyFeature(type=FeatureType.STATE, shape=(4,))
+    config.input_features = {**config.input_features, "observation.state": state}
+    config.action_decoder.use_state = True
+    policy = SlotWMPolicy(config)
+    batch = {**slots_batch(HISTORY), "observation.state": torch.randn(2, HISTORY, 4)}  # a window, as LeRobot loads it
+    losses = overfit(policy, batch)
+    assert losses[-1] < 0.7 * losses[0], losses
+    policy.save_pretrained(root / "action_decoder_state")
+    loaded = SlotWMPolicy.from_pretrained(root / "action_decoder_state").eval()
+    frame = torch.rand(1, 3, SIZE, SIZE, generator=torch.Generator().manual_seed(6))
+
+    def act(robot_state):
+        loaded.reset()
+        return loaded.select_action({"observation.images.rgb": frame, "observation.state": robot_state, "task": ["a"]})
+
+    assert not torch.allclose(act(torch.zeros(1, 4)), act(torch.ones(1, 4)))
+    without_state = make_config("action_decoder", tiny_t5, init_from=root / "world_model")
+    without_state.action_decoder.use_state = True
+    with pytest.raises(ValueError, match=r"use_state=true reads the robot's state, but the dataset has no"):
+        without_state.validate_features()
+
+
 @pytest.fixture(scope="module")
 def conditioned_policies(tmp_path_factory, tiny_t5):
     """A SAVi conditioned on one block's position, trained a few steps with the position loss, and the later stages
