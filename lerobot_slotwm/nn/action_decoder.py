@@ -35,7 +35,8 @@ selection raised behaviour-cloning success from 27 % to 40 % (benchmarks/RESULTS
 `use_state=True` gives the decoder the robot's own state (LeRobot's `observation.state`: in Language-Table the
 effector's and its target's xy), which ACT and Diffusion Policy read too: one more token of every sequence, or part
 of the flat input ("mlp"). Our conditioned slots place the pusher 12 px off (median) where they place the blocks
-within 2 (Finding 11), so the decoder otherwise hardly knows where the pusher is.
+within 2 (Finding 11), so without it the decoder hardly knows where the pusher is; with it, on the CPU recipe's slots,
+it fitted and succeeded no better (Session 8 of the same file).
 
 Choices the paper leaves open, made here: the instruction token is a Linear projection of the
 sentence embedding to the slot size; in "slot" grouping each slot's sequence runs over time, so it
