@@ -78,9 +78,7 @@ def savi_report(
     }
     if "location_error" in per_episode[0]:
         metrics["location_error"] = _mean([episode["location_error"] for episode in per_episode])
-        by_frame = np.mean([episode["location_error_by_frame"] for episode in per_episode], axis=0)
-        metrics["location_error_by_frame"] = [float(error) for error in by_frame]
-        for name in ("location_error_by_object", "still_error_by_object"):
+        for name in ("location_error_by_frame", "location_error_by_object", "still_error_by_object"):
             metrics[name] = [float(value) for value in np.mean([episode[name] for episode in per_episode], axis=0)]
     write_json(out_dir / METRICS_FILE, metrics)
     return metrics
