@@ -80,8 +80,9 @@ def main():
         per_slot = torch.from_numpy(slots.reshape(len(slots), config.savi.num_slots, config.savi.slot_dim))
         with torch.no_grad():
             readout = savi.read_locations(per_slot).reshape(len(slots), -1).numpy()
-        read_out_error = float(np.abs(readout - locations).mean())
-        blocks_error = float(np.abs(readout - locations)[:, : 2 * num_blocks].mean())
+        read_out_abs_error = np.abs(readout - locations)
+        read_out_error = float(read_out_abs_error.mean())
+        blocks_error = float(read_out_abs_error[:, : 2 * num_blocks].mean())
         print(f"read-out vs true locations: mean abs error {read_out_error:.4f}, blocks only {blocks_error:.4f}")
         inputs["readout"] = np.concatenate([readout, state, instruction], axis=1)
         inputs["readout_blocks"] = np.concatenate([readout[:, : 2 * num_blocks], state, instruction], axis=1)
