@@ -151,12 +151,13 @@ class Experiment:
         self.run(run, title, final_checkpoint(output, steps), command, self.layout.log(run))
 
     def train_stage(self, run: str, title: str, stage: str, dataset: Path, repo_id: str, steps: int | None, *extra):
-        """One of our stages from its configs/cpu/ config; `steps` None keeps the config's."""
+        """One of our stages from its configs/cpu/ config; `steps` None keeps the config's. Every stage gets the
+        --savi-flag values: a later stage refuses an earlier one's SAVi unless it repeats its architecture."""
         steps = steps or config_value(stage, "steps")
         log_freq = min(config_value(stage, "log_freq"), steps)  # at least one log line: the speed table reads it
         self.train(
             run, title, CONFIGS / f"{stage}.json", steps, *dataset_flags(dataset, repo_id), f"--log_freq={log_freq}",
-            *extra,
+            *extra, *self.args.savi_flag,
         )  # fmt: skip
 
     # --- the steps ----------------------------------------------------------------------------------------------------
@@ -385,8 +386,16 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--latency-calls", type=int, default=20, help="timed select_action calls per policy")
     parser.add_argument("--rows", nargs="+", choices=list(ROWS), default=list(ROWS), help="rows to train and evaluate")
     parser.add_argument("--columns", nargs="+", choices=list(COLUMNS), default=list(COLUMNS), help="columns to run")
+    parser.add_argument(
+        "--savi-flag", action="append", default=[], metavar="--policy.savi.FIELD=VALUE",
+        help="a SAVi variant for every one of our training stages, e.g. "
+        "--savi-flag=--policy.savi.position_tracking=true (repeatable; give it with '=', its value starts with --)",
+    )  # fmt: skip
     parser.add_argument("--dry-run", action="store_true", help="print the commands that would run, run nothing")
     args = parser.parse_args(argv)
+    for flag in args.savi_flag:
+        if not flag.startswith("--policy.savi.") or "=" not in flag:
+            parser.error(f"--savi-flag takes a --policy.savi.FIELD=VALUE flag of SAViConfig, got {flag!r}")
     for flag in ("demos", "savi_steps", "savi_long_clips_steps", "world_model_steps", "action_decoder_steps",
                  "baseline_batch_size", "episodes", "eval_batch_size", "episode_length", "quality_episodes",
                  "latency_calls"):  # fmt: skip

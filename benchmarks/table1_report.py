@@ -329,14 +329,32 @@ def _number(value, digits: int = 3) -> str:
     return "—" if value is None else f"{value:.{digits}f}"
 
 
+def episodes_per_cell(layout: Layout) -> str:
+    """What the cells' evaluations ran: one count, or each count with its cells (invocations may differ)."""
+    cells: dict[int, int] = {}
+    for row in ROWS:
+        for column in COLUMNS:
+            result = cell_result(layout, row, column)
+            if result is not None:
+                cells[result["n_episodes"]] = cells.get(result["n_episodes"], 0) + 1
+    if not cells:
+        return "no cell evaluated yet"
+    if len(cells) == 1:
+        return f"{next(iter(cells))} episodes per cell"
+    counts = ", ".join(f"{count} cells of {episodes}" for episodes, count in sorted(cells.items(), reverse=True))
+    return f"episodes per cell as each cell's (n=...) says ({counts})"
+
+
 def setup_section(layout: Layout, settings: dict) -> list[str]:
     lines = [
         f"- demos: {settings['demos']} scripted-oracle block2block episodes, 4 blocks, 64x64 "
         f"(`{layout.demos}`); every policy trains on them (ours through SAVi's slots).",
-        f"- evaluation: {settings['episodes']} episodes per cell, seeds {settings['seed']}.. (the same for every "
+        f"- evaluation: {episodes_per_cell(layout)}, seeds {settings['seed']}.. (the same first seed for every "
         f"cell), at most {settings['episode_length']} steps, the env stops at success; "
         f"`--eval.batch_size={settings['eval_batch_size']}`.",
     ]
+    if settings.get("savi_flag"):
+        lines.append(f"- SAVi variant, on every one of our stages: `{' '.join(settings['savi_flag'])}`.")
     for row in BASELINE_ROWS:
         plan = read_json(layout.baseline_plan(row))
         if plan is None:

@@ -159,6 +159,8 @@ class SlotWMPolicy(PreTrainedPolicy):
         logs = {"recon_loss": _masked_mean(out["recon_error"], is_pad).item()}
         if "position_error" in out:
             logs["position_loss"] = _masked_mean(out["position_error"], is_pad).item()
+        if "tracking_error" in out:
+            logs["tracking_loss"] = _masked_mean(out["tracking_error"], is_pad).item()
         return loss, logs
 
     def _world_model_loss(self, batch):

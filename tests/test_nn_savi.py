@@ -266,3 +266,58 @@ def test_position_loss_falls_with_the_reconstruction_when_overfitting_a_tiny_bat
     assert model.read_locations(out["slots"][0, 0]).shape == (2, 2)
     with pytest.raises(ValueError, match="read_locations needs a SAVi trained with SAViConfig.position_loss_weight"):
         SAVi(tiny_config(num_conditioned_slots=2)).read_locations(out["slots"])
+
+
+# --- position tracking --------------------------------------------------------------------------------------------
+
+
+def test_tracked_slot_attends_near_its_position_and_moves_to_its_attention_centroid():
+    torch.manual_seed(0)
+    model = SAVi(tiny_config(num_conditioned_slots=2, position_tracking=True, tracking_width=0.08))
+    video = moving_squares_video(1, 1, 16)
+    positions = torch.tensor([[[0.2, 0.2], [0.8, 0.7]]])
+    with torch.no_grad():
+        _, attention, state = model.step(video[:, 0], model.initial_state(1, positions))
+    centres = model.slot_attention.pixel_centres  # (N, 2) at the encoder's 16 x 16 grid
+    # The Gaussian prior leaves slot 0 no share of the pixels more than 4 widths from (0.2, 0.2)...
+    far = (centres - positions[0, 0]).norm(dim=-1) > 4 * 0.08
+    assert attention[0, 0, far].max() < 1e-3
+    # ...and its tracked position is the centroid of what it attended to.
+    weights = (attention[0, :2] + 1e-6) / (attention[0, :2] + 1e-6).sum(dim=-1, keepdim=True)
+    assert torch.allclose(state.positions[0], weights @ centres, atol=1e-5)
+    assert (state.positions[0, 0] - positions[0, 0]).abs().max() < 0.1
+    # Without tracking the same weights give slot 0 pixels anywhere.
+    untracked = SAVi(tiny_config(num_conditioned_slots=2))
+    untracked.load_state_dict(model.state_dict())
+    with torch.no_grad():
+        _, attention, state = untracked.step(video[:, 0], untracked.initial_state(1, positions))
+    assert state.positions is None
+    assert attention[0, 0, far].max() > 0.1
+
+
+def test_tracked_positions_learn_to_follow_moving_objects():
+    torch.manual_seed(0)
+    model = SAVi(tiny_config(num_conditioned_slots=2, position_loss_weight=1.0, position_tracking=True,
+                             tracking_width=0.1, clip_len=5))  # fmt: skip
+    video = moving_squares_video(4, 5, 16)
+    positions = square_positions(video)  # the squares move 4 pixels (0.25) by the last frame
+    standing_still = (positions[:, :1] - positions)[:, -1].pow(2).mean().item()
+    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    for _ in range(60):
+        out = model(video, positions)
+        optimizer.zero_grad()
+        out["loss"].backward()
+        optimizer.step()
+    with torch.no_grad():
+        out = model(video, positions)
+    assert out["tracked_positions"].shape == (4, 5, 2, 2)
+    assert out["tracking_error"].shape == (4, 5)
+    # 0.0002-0.0025 over torch seeds 0-3, against 0.0625 for positions that stay where the squares started.
+    assert out["tracking_error"][:, -1].mean() < 0.1 * standing_still
+
+
+def test_position_tracking_needs_conditioned_slots_and_a_positive_width():
+    with pytest.raises(ValueError, match="position_tracking needs num_conditioned_slots > 0"):
+        tiny_config(position_tracking=True)
+    with pytest.raises(ValueError, match="tracking_width must be > 0, got 0.0"):
+        tiny_config(num_conditioned_slots=1, position_tracking=True, tracking_width=0.0)

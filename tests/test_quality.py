@@ -154,8 +154,12 @@ def test_location_error_is_the_read_outs_distance_from_the_true_locations_per_fr
     read_out = locations.copy()
     read_out[1, 0] += [0.1, -0.3]  # the first slot drifts in the second frame
     masks = torch.ones(2, 2, 12, 18) / 2
-    scores = score_episode(episode, torch.zeros(2, 3, 12, 18), masks, read_out)
+    tracked = locations.copy()
+    tracked[1, 1] += [0.0, 0.2]  # the second slot's tracked position is off in the second frame
+    scores = score_episode(episode, torch.zeros(2, 3, 12, 18), masks, read_out, tracked)
     assert scores["location_error_by_frame"] == pytest.approx([0.0, (0.1 + 0.3) / 4])
+    assert scores["tracking_error_by_frame"] == pytest.approx([0.0, 0.2 / 4])
+    assert scores["tracking_error_by_object"] == pytest.approx([0.0, 0.2 / 4])
     assert scores["location_error"] == pytest.approx(0.05)
     assert scores["location_error_by_object"] == pytest.approx([(0.1 + 0.3) / 4, 0.0])
     # Holding frame 0's locations: the first object moved 0.05 in y, the second 0.1 in x, in the second frame.
@@ -199,7 +203,7 @@ def test_savi_report_runs_a_conditioned_savi_from_each_episodes_first_object_loc
     # The report's default block set has 4 blocks: 5 slots start from the blocks' and the pusher's locations, 1
     # (board, floor) is learned.
     torch.manual_seed(0)
-    savi = tiny_savi(num_slots=6, num_conditioned_slots=5, position_loss_weight=1.0)
+    savi = tiny_savi(num_slots=6, num_conditioned_slots=5, position_loss_weight=1.0, position_tracking=True)
     SlotWMPolicy(tiny_config("savi", tiny_t5, savi=savi)).save_pretrained(tmp_path / "conditioned_savi")
     out = tmp_path / "savi_quality"
     argv = ["savi", "--checkpoint", str(tmp_path / "conditioned_savi"), "--out", str(out), "--episodes", "1"]
@@ -209,6 +213,9 @@ def test_savi_report_runs_a_conditioned_savi_from_each_episodes_first_object_loc
     # Its position read-out is scored against the simulator's locations, frame by frame.
     assert len(metrics["location_error_by_frame"]) == 2 and metrics["location_error"] > 0
     assert len(metrics["location_error_by_object"]) == len(metrics["still_error_by_object"]) == 5
+    # And so are its tracked positions.
+    assert len(metrics["tracking_error_by_frame"]) == 2 and len(metrics["tracking_error_by_object"]) == 5
+    assert 0 < metrics["tracking_error"] < 1
 
 
 @pytest.mark.parametrize("stage", ["world_model", "action_decoder"])

@@ -16,7 +16,8 @@ Images are (B, 3, H, W) floats in [-1, 1].
 
 Options beyond the paper, all off by default (what they bought on a CPU is in benchmarks/RESULTS_cpu_recipe.md):
 the conditional variant of SAVi (first slots made from the objects' first-frame positions), a position read-out
-loss, a saturation-weighted reconstruction loss and a decoder that draws at a lower resolution.
+loss, a saturation-weighted reconstruction loss, a decoder that draws at a lower resolution and position tracking
+(each conditioned slot's attention is held near where its object was last seen).
 """
 
 import math
@@ -78,6 +79,13 @@ class SAViConfig:
     # Not in the paper, off by default. Per-pixel weight 1 + w * saturation of the target (max - min of RGB in
     # [0, 1]), normalised to mean 1 per frame: the coloured blocks count w/2 times more than the grey board.
     saturation_loss_weight: float = 0.0
+    # Not in the paper, off by default. Each conditioned slot carries a position, its object's at the first frame and
+    # then its attention's centroid after every slot-attention iteration, and its attention logits get a Gaussian
+    # prior of width `tracking_width` (image fraction) around it, so a slot looks for its object where it last saw it
+    # instead of drifting (the conditioned slots lost their blocks beyond the trained clip length). With
+    # `position_loss_weight` the centroids are also trained towards the objects' positions.
+    position_tracking: bool = False
+    tracking_width: float = 0.08
 
     def __post_init__(self):
         for name in ("num_slots", "slot_dim", "image_size", "num_iterations", "predictor_num_layers", "clip_len"):
@@ -121,6 +129,12 @@ class SAViConfig:
             raise ValueError(
                 "SAViConfig.position_loss_weight needs num_conditioned_slots > 0 (it reads the conditioned slots)"
             )
+        if self.position_tracking and not self.num_conditioned_slots:
+            raise ValueError(
+                "SAViConfig.position_tracking needs num_conditioned_slots > 0 (it tracks the conditioned slots)"
+            )
+        if self.tracking_width <= 0:
+            raise ValueError(f"SAViConfig.tracking_width must be > 0, got {self.tracking_width}")
         if self.position_loss_weight < 0 or self.saturation_loss_weight < 0:
             raise ValueError("SAViConfig.position_loss_weight and saturation_loss_weight must be >= 0")
         if self.predictor_residual and not self.predictor_lstm:
@@ -163,13 +177,23 @@ class SAViState:
 
     `slots` are the last frame's slots, or the initial slots before the first frame (then
     `is_first` is True and the predictor is skipped). The LSTM tensors are (B*K, hidden), or None
-    when the predictor has no LSTM.
+    when the predictor has no LSTM. `positions` (B, num_conditioned_slots, 2) are the tracked (y, x)
+    of the conditioned slots, None without position tracking.
     """
 
     slots: Tensor
     lstm_hidden: Tensor | None
     lstm_cell: Tensor | None
     is_first: bool
+    positions: Tensor | None = None
+
+
+def pixel_centres(size: int) -> Tensor:
+    """(size * size, 2): the (y, x) of each cell's centre of a size x size grid as fractions of its side, the
+    convention of the objects' positions (`observation.object_locations`)."""
+    centres = (torch.arange(size, dtype=torch.float32) + 0.5) / size
+    y, x = torch.meshgrid(centres, centres, indexing="ij")
+    return torch.stack([y, x], dim=-1).reshape(-1, 2)
 
 
 def position_grid(size: int, device=None) -> Tensor:
@@ -230,12 +254,29 @@ class SAViEncoder(nn.Module):
 
 class SlotAttention(nn.Module):
     """Slots compete for pixels: the softmax runs over the slot axis, so each pixel is shared out
-    among the slots, and each slot is then updated with the mean of the pixels it won."""
+    among the slots, and each slot is then updated with the mean of the pixels it won.
 
-    def __init__(self, input_dim: int, slot_dim: int, mlp_dim: int, num_iterations: int, epsilon: float = 1e-6):
+    With `tracking_grid_size`, the first slots may come with positions (y, x): their logits get a Gaussian
+    log-prior of width `tracking_width` around them, and each position moves to its slot's attention centroid
+    after every iteration.
+    """
+
+    def __init__(
+        self,
+        input_dim: int,
+        slot_dim: int,
+        mlp_dim: int,
+        num_iterations: int,
+        epsilon: float = 1e-6,
+        tracking_grid_size: int | None = None,
+        tracking_width: float = 0.08,
+    ):
         super().__init__()
         self.num_iterations = num_iterations
         self.epsilon = epsilon
+        self.tracking_width = tracking_width
+        if tracking_grid_size is not None:
+            self.register_buffer("pixel_centres", pixel_centres(tracking_grid_size), persistent=False)
         self.scale = slot_dim**-0.5
         self.norm_inputs = nn.LayerNorm(input_dim)
         self.norm_slots = nn.LayerNorm(slot_dim)
@@ -250,8 +291,11 @@ class SlotAttention(nn.Module):
             nn.Linear(mlp_dim, slot_dim),
         )
 
-    def forward(self, inputs: Tensor, slots: Tensor) -> tuple[Tensor, Tensor]:
-        """inputs (B, N, input_dim), slots (B, K, D) -> new slots (B, K, D), attention (B, K, N)."""
+    def forward(
+        self, inputs: Tensor, slots: Tensor, positions: Tensor | None = None
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
+        """inputs (B, N, input_dim), slots (B, K, D), positions of the first slots (B, P, 2) or None -> new slots
+        (B, K, D), attention (B, K, N), the P slots' attention centroids (B, P, 2) or None."""
         batch_size, num_slots, slot_dim = slots.shape
         inputs = self.norm_inputs(inputs)
         keys = self.to_key(inputs)
@@ -260,14 +304,24 @@ class SlotAttention(nn.Module):
             previous = slots
             queries = self.to_query(self.norm_slots(slots))
             logits = torch.einsum("bkd,bnd->bkn", queries, keys) * self.scale
+            if positions is not None:
+                logits = torch.cat([logits[:, : positions.shape[1]] + self._log_prior(positions),
+                                    logits[:, positions.shape[1]:]], dim=1)  # fmt: skip
             attention = logits.softmax(dim=1)
             weights = attention + self.epsilon
             weights = weights / weights.sum(dim=-1, keepdim=True)
+            if positions is not None:
+                positions = weights[:, : positions.shape[1]] @ self.pixel_centres
             updates = torch.einsum("bkn,bnd->bkd", weights, values)
             slots = self.gru(updates.reshape(-1, slot_dim), previous.reshape(-1, slot_dim))
             slots = slots.reshape(batch_size, num_slots, slot_dim)
             slots = slots + self.mlp(slots)
-        return slots, attention
+        return slots, attention, positions
+
+    def _log_prior(self, positions: Tensor) -> Tensor:
+        """(B, P, 2) -> (B, P, N): a Gaussian's log-density around each position, up to a constant."""
+        squared_distance = (self.pixel_centres[None, None] - positions[:, :, None]).pow(2).sum(dim=-1)
+        return -squared_distance / (2 * self.tracking_width**2)
 
 
 class SlotPredictor(nn.Module):
@@ -378,7 +432,12 @@ class SAVi(nn.Module):
             self.position_readout = nn.Linear(config.slot_dim, 2)
         self.encoder = SAViEncoder(config)
         self.slot_attention = SlotAttention(
-            config.encoder_mlp_dim, config.slot_dim, config.slot_mlp_dim, config.num_iterations
+            config.encoder_mlp_dim,
+            config.slot_dim,
+            config.slot_mlp_dim,
+            config.num_iterations,
+            tracking_grid_size=config.feature_grid_size if config.position_tracking else None,
+            tracking_width=config.tracking_width,
         )
         self.predictor = SlotPredictor(config)
         self.decoder = SpatialBroadcastDecoder(config)
@@ -397,7 +456,8 @@ class SAVi(nn.Module):
         if self.config.predictor_lstm:
             lstm_hidden = slots.new_zeros(batch_size * self.config.num_slots, self.config.predictor_lstm_dim)
             lstm_cell = torch.zeros_like(lstm_hidden)
-        return SAViState(slots=slots, lstm_hidden=lstm_hidden, lstm_cell=lstm_cell, is_first=True)
+        tracked = positions if self.config.position_tracking else None
+        return SAViState(slots=slots, lstm_hidden=lstm_hidden, lstm_cell=lstm_cell, is_first=True, positions=tracked)
 
     def step(self, frame: Tensor, state: SAViState) -> tuple[Tensor, Tensor, SAViState]:
         """One frame (B, 3, H, W) -> slots (B, K, D), attention (B, K, N), next state.
@@ -409,15 +469,15 @@ class SAVi(nn.Module):
         slots, lstm_hidden, lstm_cell = state.slots, state.lstm_hidden, state.lstm_cell
         if not state.is_first:
             slots, lstm_hidden, lstm_cell = self.predictor(slots, lstm_hidden, lstm_cell)
-        slots, attention = self.slot_attention(self.encoder(frame), slots)
-        return slots, attention, SAViState(slots, lstm_hidden, lstm_cell, is_first=False)
+        slots, attention, positions = self.slot_attention(self.encoder(frame), slots, state.positions)
+        return slots, attention, SAViState(slots, lstm_hidden, lstm_cell, is_first=False, positions=positions)
 
     def encode(self, video: Tensor, positions: Tensor | None = None) -> Tensor:
         """Video (B, T, 3, H, W) -> slots (B, T, K, D), frame after frame from a fresh state.
 
         `positions` (B, num_conditioned_slots, 2): a conditioned SAVi's first-frame object positions.
         """
-        slots, _ = self._encode_with_attention(video, positions)
+        slots, _, _ = self._encode_with_attention(video, positions)
         return slots
 
     def decode(self, slots: Tensor) -> tuple[Tensor, Tensor]:
@@ -438,14 +498,15 @@ class SAVi(nn.Module):
 
         `positions` (B, T, num_conditioned_slots, 2): the objects' (y, x) in every frame; a conditioned SAVi
         starts from frame 0's, the position loss (if weighted) reads all. "frame_loss" (B, T) is the training loss
-        of each frame (reconstruction, saturation-weighted if set, plus the weighted position error), "loss" its mean.
+        of each frame (reconstruction, saturation-weighted if set, plus the weighted position errors), "loss" its
+        mean. With position tracking, "tracked_positions" (B, T, num_conditioned_slots, 2) are the slots' centroids.
         """
         config = self.config
         if config.num_conditioned_slots:
             self._check_positions(
                 positions, video.shape[0], "positions", (video.shape[1], config.num_conditioned_slots, 2)
             )
-        slots, attention = self._encode_with_attention(video, None if positions is None else positions[:, 0])
+        slots, attention, tracked = self._encode_with_attention(video, None if positions is None else positions[:, 0])
         reconstruction, masks = self.decode(slots)
         squared_error = (reconstruction - video).pow(2)
         if config.saturation_loss_weight:
@@ -460,10 +521,15 @@ class SAVi(nn.Module):
             "masks": masks,
             "recon_error": recon_error,
         }
+        if tracked is not None:
+            out["tracked_positions"] = tracked
         if config.position_loss_weight:
             read_out = self.read_locations(slots)
             out["position_error"] = (read_out - positions).pow(2).mean(dim=(2, 3))
             frame_loss = frame_loss + config.position_loss_weight * out["position_error"]
+            if tracked is not None:
+                out["tracking_error"] = (tracked - positions).pow(2).mean(dim=(2, 3))
+                frame_loss = frame_loss + config.position_loss_weight * out["tracking_error"]
         out["frame_loss"] = frame_loss
         out["loss"] = frame_loss.mean()
         return out
@@ -475,15 +541,18 @@ class SAVi(nn.Module):
             raise ValueError("SAVi.read_locations needs a SAVi trained with SAViConfig.position_loss_weight > 0")
         return self.position_readout(slots[..., : self.config.num_conditioned_slots, :])
 
-    def _encode_with_attention(self, video: Tensor, positions: Tensor | None) -> tuple[Tensor, Tensor]:
+    def _encode_with_attention(self, video: Tensor, positions: Tensor | None) -> tuple[Tensor, Tensor, Tensor | None]:
+        """-> slots (B, T, K, D), attention (B, T, K, N), tracked positions (B, T, P, 2) or None."""
         self._check_images(video, "video", expected_ndim=5)
         state = self.initial_state(video.shape[0], positions)
-        all_slots, all_attention = [], []
+        all_slots, all_attention, all_tracked = [], [], []
         for t in range(video.shape[1]):
             slots, attention, state = self.step(video[:, t], state)
             all_slots.append(slots)
             all_attention.append(attention)
-        return torch.stack(all_slots, dim=1), torch.stack(all_attention, dim=1)
+            all_tracked.append(state.positions)
+        tracked = None if state.positions is None else torch.stack(all_tracked, dim=1)
+        return torch.stack(all_slots, dim=1), torch.stack(all_attention, dim=1), tracked
 
     def _check_positions(self, positions: Tensor | None, batch_size: int, name: str, shape: tuple[int, ...]):
         if positions is None:

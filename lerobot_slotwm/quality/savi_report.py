@@ -11,7 +11,9 @@ rendered at SAVi's image size (so no resizing is needed):
   is from its object's true location ((row, column) / image size, mean absolute error), overall and for each frame
   index: a slot that loses its object shows as an error that grows with time. Per object too (the blocks in
   block-set order, then the pusher), beside how far each object moves from its first-frame location: the error of a
-  read-out that never moved, which a slot must beat to be tracking its object at all.
+  read-out that never moved, which a slot must beat to be tracking its object at all;
+- for a SAVi with position tracking, the same errors of the tracked positions (the conditioned slots' attention
+  centroids), as `tracking_error...`.
 
 Writes metrics.json (per episode and the means over episodes), slots.png (a few frames of the first episode: frame,
 reconstruction, true segmentation, slot segmentation and what each slot covers) and slots.gif (the same, every frame).
@@ -58,8 +60,10 @@ def savi_report(
     scenes = render_episodes(task, blocks, config.savi.image_size, seeds, num_frames)
     per_episode = []
     for episode in tqdm(scenes, total=episodes, desc="savi quality", unit="episode"):
-        reconstruction, masks, read_out = run_savi(savi, episode.frames, episode.first_object_locations, device)
-        per_episode.append(score_episode(episode, reconstruction, masks, read_out))
+        reconstruction, masks, read_out, tracked = run_savi(
+            savi, episode.frames, episode.first_object_locations, device
+        )
+        per_episode.append(score_episode(episode, reconstruction, masks, read_out, tracked))
         if len(per_episode) == 1:
             write_pictures(out_dir, episode, reconstruction, masks, picture_rows)
     metrics = {
@@ -76,9 +80,11 @@ def savi_report(
         **{score: _mean([episode[score] for episode in per_episode]) for score in SCORES},
         "per_episode": per_episode,
     }
-    if "location_error" in per_episode[0]:
-        metrics["location_error"] = _mean([episode["location_error"] for episode in per_episode])
-        for name in ("location_error_by_frame", "location_error_by_object", "still_error_by_object"):
+    for prefix in ("location_error", "tracking_error"):
+        if prefix not in per_episode[0]:
+            continue
+        metrics[prefix] = _mean([episode[prefix] for episode in per_episode])
+        for name in (f"{prefix}_by_frame", f"{prefix}_by_object", "still_error_by_object"):
             metrics[name] = [float(value) for value in np.mean([episode[name] for episode in per_episode], axis=0)]
     write_json(out_dir / METRICS_FILE, metrics)
     return metrics
@@ -87,14 +93,15 @@ def savi_report(
 @torch.no_grad()
 def run_savi(
     savi: SAVi, frames: np.ndarray, first_object_locations: np.ndarray, device: str
-) -> tuple[Tensor, Tensor, np.ndarray | None]:
-    """uint8 frames (T, H, W, 3) -> reconstructions (T, 3, H, W) in [0, 1], slot masks (T, K, H, W) and, for a SAVi
-    with a position read-out, the conditioned slots' read-out locations (T, num_conditioned_slots, 2), on the CPU.
+) -> tuple[Tensor, Tensor, np.ndarray | None, np.ndarray | None]:
+    """uint8 frames (T, H, W, 3) -> reconstructions (T, 3, H, W) in [0, 1], slot masks (T, K, H, W), on the CPU, and
+    the conditioned slots' locations (T, num_conditioned_slots, 2) by the position read-out (for a SAVi that has one)
+    and as tracked (for a SAVi with position tracking), else None.
 
     A conditioned SAVi starts from `first_object_locations` (num_blocks + 1, 2); an unconditional one ignores them."""
     state = savi.initial_state(1, conditioning(savi, first_object_locations, device))
     has_read_out = bool(savi.config.position_loss_weight)
-    reconstructions, masks, read_outs = [], [], []
+    reconstructions, masks, read_outs, tracked = [], [], [], []
     for frame in frames:
         image = torch.from_numpy(frame).to(device).permute(2, 0, 1).float() / 255 * 2 - 1
         slots, _, state = savi.step(image[None], state)
@@ -103,12 +110,18 @@ def run_savi(
         masks.append(frame_masks[0, :, 0].cpu())
         if has_read_out:
             read_outs.append(savi.read_locations(slots[0]).cpu().numpy())
+        if state.positions is not None:
+            tracked.append(state.positions[0].cpu().numpy())
     read_out = np.stack(read_outs) if has_read_out else None
-    return torch.stack(reconstructions), torch.stack(masks), read_out
+    return torch.stack(reconstructions), torch.stack(masks), read_out, np.stack(tracked) if tracked else None
 
 
 def score_episode(
-    episode: HeldOutEpisode, reconstruction: Tensor, masks: Tensor, read_out: np.ndarray | None = None
+    episode: HeldOutEpisode,
+    reconstruction: Tensor,
+    masks: Tensor,
+    read_out: np.ndarray | None = None,
+    tracked: np.ndarray | None = None,
 ) -> dict:
     slot_labels = masks.argmax(dim=1).numpy()
     true_labels = episode.labels
@@ -125,16 +138,23 @@ def score_episode(
         "psnr": float(psnr(reconstruction, frames).mean()),
         "ssim": float(ssim(reconstruction, frames).mean()),
     }
-    if read_out is not None:
-        true_locations = episode.object_locations[:, : read_out.shape[1]]
-        error = np.abs(read_out - true_locations).mean(axis=2)  # (T, objects)
-        scores["location_error"] = float(error.mean())
-        scores["location_error_by_frame"] = [float(value) for value in error.mean(axis=1)]
-        scores["location_error_by_object"] = [float(value) for value in error.mean(axis=0)]
-        # What a read-out stuck at frame 0 would score: how far each object moves from where it started.
-        still = np.abs(true_locations - true_locations[0]).mean(axis=2)
-        scores["still_error_by_object"] = [float(value) for value in still.mean(axis=0)]
+    for prefix, estimate in (("location_error", read_out), ("tracking_error", tracked)):
+        if estimate is not None:
+            scores.update(location_scores(prefix, estimate, episode.object_locations[:, : estimate.shape[1]]))
     return scores
+
+
+def location_scores(prefix: str, estimate: np.ndarray, true_locations: np.ndarray) -> dict:
+    """Mean absolute error of (T, objects, 2) estimated locations: overall, by frame and by object, and what an
+    estimate stuck at frame 0 would score by object (how far each object moves from where it started)."""
+    error = np.abs(estimate - true_locations).mean(axis=2)  # (T, objects)
+    still = np.abs(true_locations - true_locations[0]).mean(axis=2)
+    return {
+        prefix: float(error.mean()),
+        f"{prefix}_by_frame": [float(value) for value in error.mean(axis=1)],
+        f"{prefix}_by_object": [float(value) for value in error.mean(axis=0)],
+        "still_error_by_object": [float(value) for value in still.mean(axis=0)],
+    }
 
 
 def write_pictures(out_dir: Path, episode: HeldOutEpisode, reconstruction: Tensor, masks: Tensor, rows: int) -> None:
