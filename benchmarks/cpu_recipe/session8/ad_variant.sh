@@ -5,13 +5,14 @@
 #   bash benchmarks/cpu_recipe/session8/ad_variant.sh NAME [FLAG ...]
 #   e.g. ad_variant.sh ours_state --policy.action_decoder.use_state=true
 # SLOTS=<slots dataset root> SLOTS_REPO_ID=<its repo id> STEPS=<steps> train on another slots dataset (default:
-# recipe4's 200 demos, outputs/reproduce/data/slots, 1,000 steps).
+# recipe4's 200 demos, outputs/reproduce/data/slots, 1,000 steps); RECIPE=<a reproduce_table1.py --out folder> takes
+# its world model (default: outputs/reproduce, recipe4's; a SAVi variant's flags must then be among the FLAGs).
 # Run from the repository root; each step is skipped once its result exists, an interrupted training resumes.
 set -euo pipefail
 export OMP_NUM_THREADS=1 OMP_WAIT_POLICY=PASSIVE HF_HUB_OFFLINE=1
 NAME=${1:?usage: ad_variant.sh NAME [FLAG ...]}
 shift
-RECIPE=outputs/reproduce
+RECIPE=${RECIPE:-outputs/reproduce}
 SLOTS=${SLOTS:-$RECIPE/data/slots}
 SLOTS_REPO_ID=${SLOTS_REPO_ID:-local/reproduce_slots}
 STEPS=${STEPS:-1000}
