@@ -8,9 +8,9 @@ import argparse
 import logging
 import sys
 
-from . import collect, convert, extract_slots
+from . import collect, convert, extract_slots, imagine
 
-COMMAND_MODULES = (convert, collect, extract_slots)
+COMMAND_MODULES = (convert, collect, extract_slots, imagine)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -50,6 +50,10 @@ class SlotWMConfig(PreTrainedConfig):
             For the savi stage, optional: a SAVi checkpoint to fine-tune (e.g. on longer clips, `savi.clip_len`).
         image_key: the camera feature SAVi reads (dataset and env).
         slots_key: the per-frame slots feature of a slots dataset (K x D float32).
+        imagined_slots_key: the frozen world model's rollout from each frame, (rollout, K, D), that `slotwm-data
+            imagine` adds to a slots dataset; when a batch has it, the action-decoder stage reads the current frame's
+            instead of rolling the world model out at every step (same values, checked on the first batch). Not a
+            policy input: the env has no such observation.
         object_locations_key: the per-frame image positions of the blocks and the pusher ((row, column) in [0, 1],
             one row per object) that a conditioned SAVi (`--policy.savi.num_conditioned_slots`) starts from:
             `slotwm-data collect` records them and our env returns them; Google's recordings do not have them.
@@ -63,6 +67,7 @@ class SlotWMConfig(PreTrainedConfig):
     init_from: str | None = None
     image_key: str = "observation.images.rgb"
     slots_key: str = "observation.slots"
+    imagined_slots_key: str = "observation.imagined_slots"
     object_locations_key: str = "observation.object_locations"
     text_encoder: str = DEFAULT_TEXT_ENCODER
 
@@ -181,7 +186,7 @@ class SlotWMConfig(PreTrainedConfig):
                     "extract the slots with the SAVi given in --policy.init_from"
                 )
             self.input_features = {
-                **features,
+                **{key: feature for key, feature in features.items() if key != self.imagined_slots_key},
                 self.image_key: PolicyFeature(type=FeatureType.VISUAL, shape=self.image_shape),
             }
         num_conditioned = self.savi.num_conditioned_slots

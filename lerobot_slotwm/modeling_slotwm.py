@@ -43,6 +43,9 @@ STAGE_MODULES = {
 # SAVi fields that only shape its own training (the clips it saw, its loss), not its weights: a later stage takes
 # them from its init_from checkpoint, so its configs need not repeat them and its saved config says how SAVi trained.
 SAVI_TRAINING_FIELDS = ("clip_len", "saturation_loss_weight")
+# How far (relative to the slots' largest magnitude) a stored rollout may be from a live one: batching changes the
+# float rounding, another world model changes far more.
+IMAGINED_TOLERANCE = 1e-4
 
 
 class SlotWMPolicy(PreTrainedPolicy):
@@ -77,6 +80,7 @@ class SlotWMPolicy(PreTrainedPolicy):
             self._load_previous_stage(config.init_from)  # for the savi stage: fine-tuning a SAVi
         for module in self.frozen_modules():
             module.requires_grad_(False)
+        self._imagined_future_checked = False
         self.train()
         self.reset()
 
@@ -175,7 +179,8 @@ class SlotWMPolicy(PreTrainedPolicy):
 
     def _action_decoder_loss(self, batch):
         state = batch[OBS_STATE][:, -1] if self.config.action_decoder.use_state else None  # the current frame's
-        predicted = self._decode_action(batch[self.config.slots_key], batch["task"], state)
+        imagined = self._imagined_future(batch)
+        predicted = self._decode_action(batch[self.config.slots_key], batch["task"], state, imagined)
         target = batch[ACTION][:, 0]
         per_sample = (predicted - target).pow(2).mean(dim=-1)
         is_pad = batch.get(f"{ACTION}_is_pad")
@@ -238,13 +243,45 @@ class SlotWMPolicy(PreTrainedPolicy):
             self.text_encoder.to(device)
         return self.text_encoder.encode(list(instructions))
 
-    def _decode_action(self, history: Tensor, instructions: list[str], state: Tensor | None = None) -> Tensor:
+    def _imagined_future(self, batch: dict[str, Tensor]) -> Tensor | None:
+        """The world model's rollout stored in the dataset (`slotwm-data imagine`), cut to num_future steps, or None
+        to roll out here. The first batch is checked against a live rollout: stored futures of another world model
+        would otherwise train the decoder on inputs it never sees at inference."""
+        key, num_future = self.config.imagined_slots_key, self.config.action_decoder.num_future
+        if key not in batch or num_future == 0:
+            return None
+        stored = batch[key][:, -1]  # (B, rollout, K, D): LeRobot reads it over the history window; the current frame's
+        if stored.shape[1] < num_future:
+            raise ValueError(
+                f"The dataset's {key!r} holds {stored.shape[1]} imagined steps, but "
+                f"--policy.action_decoder.num_future={num_future}; rerun `slotwm-data imagine` with a world model "
+                f"of rollout >= {num_future}"
+            )
+        imagined = stored[:, :num_future]
+        if not self._imagined_future_checked:
+            with torch.no_grad():
+                history = batch[self.config.slots_key]
+                live = self.world_model.rollout(history, self._embed(batch["task"]), num_future)
+            error = (live - imagined).abs().max().item()
+            if error > IMAGINED_TOLERANCE * max(1.0, live.abs().max().item()):
+                raise ValueError(
+                    f"The dataset's {key!r} is not this world model's rollout (largest difference {error:.3g}): "
+                    f"make it with `slotwm-data imagine --world-model {self.config.init_from}`"
+                )
+            self._imagined_future_checked = True
+        return imagined
+
+    def _decode_action(
+        self, history: Tensor, instructions: list[str], state: Tensor | None = None, imagined: Tensor | None = None
+    ) -> Tensor:
         """Slots of the last `history` frames (B, T, K, D) [+ the current state (B, Ds)] -> action (B, action_dim),
-        through the world model."""
+        through the world model (or its stored rollout `imagined`, (B, num_future, K, D))."""
         config = self.config.action_decoder
         text = self._embed(instructions)
         frames = [history[:, history.shape[1] - 1 - config.num_past :]]
-        if config.num_future > 0:
+        if imagined is not None:
+            frames.append(imagined)
+        elif config.num_future > 0:
             with torch.no_grad():
                 frames.append(self.world_model.rollout(history, text, config.num_future))
         return self.action_decoder(torch.cat(frames, dim=1), text if config.reads_instruction else None, state)

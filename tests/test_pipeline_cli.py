@@ -84,8 +84,15 @@ def test_three_stages_train_with_lerobot_train_and_the_result_runs_in_lerobot_ev
     world_model = train(
         "world_model", slots_root, tmp_path / "wm", text, f"--policy.init_from={savi}", *TINY_WORLD_MODEL
     )
-    policy = train("action_decoder", slots_root, tmp_path / "ad", text, f"--policy.init_from={world_model}",
-                   *TINY_WORLD_MODEL, *TINY_DECODER)  # fmt: skip
+    # The world model's rollouts stored once per frame; the decoder trains on them, streamed as configs/cpu/ asks
+    # (LeRobot 0.6.1 streams from --num_workers shards: with 0 it yields nothing).
+    imagined_root = tmp_path / "imagined"
+    run([str(BIN / "slotwm-data"), "imagine", f"--world-model={world_model}", "--dataset-repo-id=local/slots",
+         f"--dataset-root={slots_root}", "--repo-id=local/imagined", f"--root={imagined_root}",
+         f"--text-encoder={tiny_t5}"])  # fmt: skip
+    assert_imagined_is_the_world_models_rollout(world_model, slots, imagined_root)
+    policy = train("action_decoder", imagined_root, tmp_path / "ad", text, f"--policy.init_from={world_model}",
+                   "--num_workers=1", *TINY_WORLD_MODEL, *TINY_DECODER)  # fmt: skip
 
     eval_dir = tmp_path / "eval"
     run([
@@ -95,6 +102,45 @@ def test_three_stages_train_with_lerobot_train_and_the_result_runs_in_lerobot_ev
     ])  # fmt: skip
     info = json.loads((eval_dir / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 2
+
+
+def assert_imagined_is_the_world_models_rollout(checkpoint: Path, slots: LeRobotDataset, imagined_root: Path):
+    """Every frame's stored rollout is the world model's from that frame's window (first frame repeated before the
+    episode's start), and the other columns are the slots dataset's."""
+    import torch
+
+    from lerobot_slotwm.quality.checkpoints import load_world_model_from, read_stage_checkpoint
+
+    config, state = read_stage_checkpoint(str(checkpoint))
+    world_model, encoder = load_world_model_from(str(checkpoint), config, state, None, "cpu")
+    imagined = LeRobotDataset("local/imagined", root=imagined_root)
+    assert imagined.meta.total_frames == slots.meta.total_frames
+    episode = slots.meta.episodes[1]
+    start, end = episode["dataset_from_index"], episode["dataset_to_index"]
+    for t in (start, start + 1, end - 1):
+        window = torch.stack([slots[max(start, t + d)]["observation.slots"] for d in range(-2, 1)])  # history 3
+        with torch.no_grad():
+            live = world_model.rollout(window[None], encoder.encode([slots[t]["task"]]), 2)[0]
+        frame = imagined[t]
+        assert torch.allclose(frame["observation.imagined_slots"], live, atol=1e-5)
+        assert torch.equal(frame["observation.slots"], slots[t]["observation.slots"])
+        assert torch.equal(frame["action"], slots[t]["action"]) and frame["task"] == slots[t]["task"]
+
+
+def test_imagine_refuses_a_dataset_without_slots_and_writes_nothing(oracle_demos, tmp_path, tiny_t5):
+    from tiny_models import tiny_slotwm_config
+
+    from dataset_tools.imagine import imagine_dataset
+    from dataset_tools.writer import OutputTarget
+    from lerobot_slotwm.modeling_slotwm import SlotWMPolicy
+
+    SlotWMPolicy(tiny_slotwm_config("savi", tiny_t5)).save_pretrained(tmp_path / "savi")
+    world_model = SlotWMPolicy(tiny_slotwm_config("world_model", tiny_t5, init_from=tmp_path / "savi"))
+    world_model.save_pretrained(tmp_path / "world_model")
+    target = OutputTarget("local/imagined", tmp_path / "imagined")
+    with pytest.raises(ValueError, match=r"has no 'observation.slots' feature.*slotwm-data extract-slots"):
+        imagine_dataset(str(tmp_path / "world_model"), "local/demos", str(oracle_demos), target)
+    assert not target.root.exists()
 
 
 def test_world_model_stage_on_an_image_dataset_fails_with_a_clear_message(oracle_demos, tmp_path, tiny_t5):

@@ -132,6 +132,61 @@ def test_the_instruction_changes_the_action(stage_checkpoints):
     assert not torch.allclose(actions[0], actions[1])
 
 
+def imagined_batch(policy, batch, steps=ROLLOUT):
+    """`batch` plus what `slotwm-data imagine` stores: the policy's world-model rollout from the window, repeated over
+    the window's frames as LeRobot reads it (only the current frame's is used)."""
+    with torch.no_grad():
+        rollout = policy.world_model.rollout(batch["observation.slots"], policy._embed(batch["task"]), steps)
+    window = batch["observation.slots"].shape[1]
+    return {**batch, "observation.imagined_slots": rollout[:, None].expand(-1, window, -1, -1, -1).clone()}
+
+
+def fresh_decoder(stage_checkpoints, tiny_t5):
+    root, _, _ = stage_checkpoints
+    torch.manual_seed(5)
+    return SlotWMPolicy(make_config("action_decoder", tiny_t5, init_from=root / "world_model"))
+
+
+def test_action_decoder_trains_the_same_on_stored_world_model_rollouts(stage_checkpoints, tiny_t5):
+    live, stored = fresh_decoder(stage_checkpoints, tiny_t5), fresh_decoder(stage_checkpoints, tiny_t5)
+    batch = slots_batch(HISTORY)
+    stored_batch = imagined_batch(stored, batch)
+    calls = {"live": 0, "stored": 0}
+    for name, policy in (("live", live), ("stored", stored)):
+        policy.world_model.register_forward_hook(lambda *_, name=name: calls.__setitem__(name, calls[name] + 1))
+    live_losses = overfit(live, batch, steps=5)
+    stored_losses = overfit(stored, stored_batch, steps=5)
+    assert stored_losses == pytest.approx(live_losses, rel=1e-5)
+    assert live_losses[-1] < live_losses[0]
+    # A live rollout every step; from the stored ones, only the first batch's check.
+    assert calls == {"live": 5 * ROLLOUT, "stored": ROLLOUT}
+
+
+def test_stored_rollouts_of_another_world_model_are_refused(stage_checkpoints, tiny_t5):
+    policy = fresh_decoder(stage_checkpoints, tiny_t5)
+    batch = imagined_batch(policy, slots_batch(HISTORY))
+    batch["observation.imagined_slots"] = batch["observation.imagined_slots"] + 0.01
+    with pytest.raises(ValueError, match=r"not this world model's rollout.*slotwm-data imagine --world-model"):
+        policy.forward(batch)
+
+
+def test_stored_rollouts_shorter_than_num_future_name_the_flag(stage_checkpoints, tiny_t5):
+    policy = fresh_decoder(stage_checkpoints, tiny_t5)
+    batch = imagined_batch(policy, slots_batch(HISTORY), steps=ROLLOUT - 1)
+    with pytest.raises(ValueError, match=rf"holds {ROLLOUT - 1} imagined steps.*num_future={ROLLOUT}"):
+        policy.forward(batch)
+
+
+def test_stored_rollouts_are_not_a_policy_input(tiny_t5):
+    imagined = PolicyFeature(type=FeatureType.STATE, shape=(ROLLOUT, SLOTS, SLOT_DIM))
+    slots = PolicyFeature(type=FeatureType.STATE, shape=(SLOTS, SLOT_DIM))
+    features = {"observation.slots": slots, "observation.imagined_slots": imagined}
+    config = make_config("action_decoder", tiny_t5, features=features)
+    config.validate_features()
+    assert "observation.imagined_slots" not in config.input_features
+    assert "observation.slots" in config.input_features
+
+
 def test_init_from_a_checkpoint_of_the_wrong_stage_is_refused(stage_checkpoints, tiny_t5):
     root, _, _ = stage_checkpoints
     with pytest.raises(ValueError, match="stage 'savi' checkpoint.*needs the checkpoint of stage 'world_model'"):
