@@ -6,7 +6,8 @@
         benchmarks/RESULTS_cpu_recipe.md Finding 8)
      3. `slotwm-quality savi`: FG-ARI and mBO of its slots on held-out episodes
      4. `slotwm-data extract-slots`
-     5. lerobot-train the world model (configs/cpu/world_model.json), then `slotwm-quality world-model`
+     5. lerobot-train the world model (configs/cpu/world_model.json), then `slotwm-quality world-model`, then
+        `slotwm-data imagine`: its rollout from every frame, stored once for the action decoders
      6. lerobot-train the action decoder (configs/cpu/action_decoder.json) four times: 10 future steps (ours, the
         paper's default), 0 future steps + the instruction (ours without the world model), 1 and 5; and ours with the
         instruction's queries reading slots (not in the paper)
@@ -62,11 +63,13 @@ from lerobot_slotwm.demo import (
     dataset_flags,
     eval_command,
     extract_slots_command,
+    imagine_command,
     run_step,
     train_command,
 )
 
 DEMOS_REPO_ID, SLOTS_REPO_ID = "local/reproduce_demos", "local/reproduce_slots"
+IMAGINED_REPO_ID = "local/reproduce_imagined"
 BENCHMARKS = Path(__file__).resolve().parent
 
 # The action decoder's rows: flags on top of configs/cpu/action_decoder.json (ActionDecoderConfig's fields).
@@ -95,7 +98,7 @@ BASELINE_FLAGS = {
 # An interrupted baseline run loses at most this fraction of its steps (a DP checkpoint is about 3 GB).
 BASELINE_CHECKPOINTS = 3
 # Our training runs whose wall times, added up, are the baselines' budget.
-OUR_TRAINING = ("savi", "savi_long_clips", "world_model", "ours")
+OUR_TRAINING = ("savi", "savi_long_clips", "world_model", "imagine", "ours")
 # The SAVi that every later step uses: the one fine-tuned on longer clips.
 FINAL_SAVI = "savi_long_clips"
 
@@ -197,6 +200,11 @@ class Experiment:
             str(BIN / "slotwm-quality"), "world-model", f"--checkpoint={self.layout.checkpoint('world_model')}",
             f"--out={out}", f"--episodes={self.args.quality_episodes}", "--device=cpu",
         ])  # fmt: skip
+        layout = self.layout
+        command = imagine_command(
+            layout.checkpoint("world_model"), layout.slots, SLOTS_REPO_ID, layout.imagined, IMAGINED_REPO_ID
+        )
+        self.run("imagine", "5. store the world model's rollouts", layout.imagined, command)
 
     def train_action_decoders(self) -> None:
         """Ours first, also when its row is not asked for but a baseline's budget needs its wall time."""
@@ -204,9 +212,9 @@ class Experiment:
         for row, flags in ACTION_DECODER_FLAGS.items():
             if row in self.args.rows or (row == "ours" and budget_needs_ours):
                 self.train_stage(
-                    row, f"6. train the action decoder, {ROWS[row]}", "action_decoder", self.layout.slots,
-                    SLOTS_REPO_ID, self.args.action_decoder_steps,
-                    f"--policy.init_from={self.layout.checkpoint('world_model')}", *flags,
+                    row, f"6. train the action decoder, {ROWS[row]}", "action_decoder", self.layout.imagined,
+                    IMAGINED_REPO_ID, self.args.action_decoder_steps,
+                    f"--policy.init_from={self.layout.checkpoint('world_model')}", *flags, *self.args.decoder_flag,
                 )  # fmt: skip
 
     def train_baselines(self) -> None:
@@ -391,11 +399,19 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="a SAVi variant for every one of our training stages, e.g. "
         "--savi-flag=--policy.savi.position_tracking=true (repeatable; give it with '=', its value starts with --)",
     )  # fmt: skip
+    parser.add_argument(
+        "--decoder-flag", action="append", default=[], metavar="--policy.FIELD=VALUE",
+        help="a flag for every action-decoder row, after the row's own, e.g. --decoder-flag=--policy.optimizer_lr=5e-4 "
+        "(repeatable; give it with '=')",
+    )  # fmt: skip
     parser.add_argument("--dry-run", action="store_true", help="print the commands that would run, run nothing")
     args = parser.parse_args(argv)
     for flag in args.savi_flag:
         if not flag.startswith("--policy.savi.") or "=" not in flag:
             parser.error(f"--savi-flag takes a --policy.savi.FIELD=VALUE flag of SAViConfig, got {flag!r}")
+    for flag in args.decoder_flag:
+        if not flag.startswith("--policy.") or "=" not in flag:
+            parser.error(f"--decoder-flag takes a --policy.FIELD=VALUE flag, got {flag!r}")
     for flag in ("demos", "savi_steps", "savi_long_clips_steps", "world_model_steps", "action_decoder_steps",
                  "baseline_batch_size", "episodes", "eval_batch_size", "episode_length", "quality_episodes",
                  "latency_calls"):  # fmt: skip

@@ -88,6 +88,11 @@ class Layout:
     def slots(self) -> Path:
         return self.out / "data" / "slots"
 
+    @property
+    def imagined(self) -> Path:
+        """The slots dataset with the world model's rollouts (`slotwm-data imagine`), which the decoders train on."""
+        return self.out / "data" / "imagined"
+
     def train_dir(self, run: str) -> Path:
         return self.out / "train" / run
 
@@ -255,6 +260,11 @@ def speed_tables(layout: Layout, entries: list[dict]) -> list[str]:
         lines.append(
             f"| {label} | {config['steps']} | {config['batch_size']} | {logged_text} | {wall:.0f} | "
             f"{wall / config['steps']:.3f} |"
+        )
+    imagine_wall = wall_seconds(entries, "imagine")
+    if imagine_wall is not None:  # one pass, not steps: between the world model and the decoders
+        lines.append(
+            f"| the world model's rollouts, stored once (`slotwm-data imagine`) | | | | {imagine_wall:.0f} | |"
         )
     lines += [
         "",

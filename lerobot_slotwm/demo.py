@@ -1,7 +1,8 @@
 """`make demo`: the whole job, small, on embedded defaults, through the same commands a user types.
 
 1. the scripted oracle on every task family (success table), 2. oracle demos -> LeRobotDataset, 3. SAVi with
-lerobot-train, 4. extract-slots, 5. the world model, 6. the action decoder, 7. lerobot-eval in the simulator.
+lerobot-train, 4. extract-slots, 5. the world model, then `imagine` (its rollouts stored), 6. the action decoder,
+7. lerobot-eval in the simulator.
 Everything goes to `outputs/demo/` (or --out); a step whose result exists is skipped, so an interrupted demo
 continues where it stopped. The sizes are configs/cpu/'s with few steps: the success rate it prints is real, but
 this is a smoke run of the pipeline, not the recipe (that is `configs/cpu/` with its full step counts).
@@ -92,6 +93,14 @@ def extract_slots_command(savi: Path, demos: Path, demos_repo_id: str, slots: Pa
     ]  # fmt: skip
 
 
+def imagine_command(world_model: Path, slots: Path, slots_repo_id: str, imagined: Path, imagined_repo_id: str):
+    """The world model's rollout from every frame, stored once so the action decoder need not roll out each step."""
+    return [
+        str(BIN / "slotwm-data"), "imagine", f"--world-model={world_model}", f"--dataset-repo-id={slots_repo_id}",
+        f"--dataset-root={slots}", f"--repo-id={imagined_repo_id}", f"--root={imagined}", "--resume",
+    ]  # fmt: skip
+
+
 def eval_command(policy: Path, output: Path, episodes: int, batch_size: int, *env_flags: str) -> list[str]:
     """lerobot-eval in our simulator at IMAGE_SIZE, synchronous envs (no worker processes on a small machine)."""
     return [
@@ -139,9 +148,14 @@ def main(argv: list[str] | None = None) -> None:
     run_step("5. train the world model", world_model, train(
         "world_model", slots, "local/demo_slots", args.world_model_steps, f"--policy.init_from={savi}"
     ))  # fmt: skip
+    imagined = out / "data" / "imagined"
+    run_step("5. store its rollouts", imagined, imagine_command(
+        world_model, slots, "local/demo_slots", imagined, "local/demo_imagined"
+    ))  # fmt: skip
     policy = out / "action_decoder" / "checkpoints" / "last" / "pretrained_model"
     run_step("6. train the action decoder", policy, train(
-        "action_decoder", slots, "local/demo_slots", args.action_decoder_steps, f"--policy.init_from={world_model}"
+        "action_decoder", imagined, "local/demo_imagined", args.action_decoder_steps,
+        f"--policy.init_from={world_model}",
     ))  # fmt: skip
     eval_dir = out / "eval"
     run_step("7. lerobot-eval", eval_dir / "eval_info.json", eval_command(
