@@ -1,6 +1,6 @@
 """`make reproduce`: the paper's Table 1 on a CPU, through the commands a user types (issue 5's experiment).
 
-     1. `slotwm-data collect`: scripted-oracle block2block demos, 4 blocks, 64x64 (--demos)
+     1. `slotwm-data collect`: scripted-oracle block2block demos, 4 blocks, 64x64 (--demos, --action-noise)
      2. lerobot-train SAVi (configs/cpu/savi.json), then fine-tune it on 8-frame clips
         (configs/cpu/savi_long_clips.json: slots trained on short clips lose their objects after them,
         benchmarks/RESULTS_cpu_recipe.md Finding 8)
@@ -167,7 +167,8 @@ class Experiment:
 
     def collect_demos(self) -> None:
         demos = self.layout.demos
-        self.run("collect", "1. collect demos", demos, collect_command(demos, DEMOS_REPO_ID, self.args.demos))
+        command = collect_command(demos, DEMOS_REPO_ID, self.args.demos, self.args.action_noise)
+        self.run("collect", "1. collect demos", demos, command)
 
     def train_savi(self) -> None:
         self.train_stage("savi", "2. train SAVi", "savi", self.layout.demos, DEMOS_REPO_ID, self.args.savi_steps)
@@ -371,6 +372,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("outputs/reproduce"), help="folder for everything")
     parser.add_argument("--demos", type=int, default=200, help="oracle block2block demos to train on")
+    parser.add_argument(
+        "--action-noise", type=float, default=0.0,
+        help="collect the demos with this much noise on the executed actions (metres; `slotwm-data collect`)",
+    )  # fmt: skip
     parser.add_argument("--savi-steps", type=int, default=None, help="default: configs/cpu/savi.json's steps")
     parser.add_argument(
         "--savi-long-clips-steps", type=int, default=None, help="default: configs/cpu/savi_long_clips.json's steps"
@@ -420,6 +425,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             parser.error(f"--{flag.replace('_', '-')} must be at least 1, got {value}")
     if args.probe_steps < 2:
         parser.error(f"--probe-steps must be at least 2 (its first step is left out), got {args.probe_steps}")
+    if not args.action_noise >= 0:
+        parser.error(f"--action-noise must be >= 0, got {args.action_noise}")
     if args.baseline_minutes is not None and args.baseline_minutes <= 0:
         parser.error(f"--baseline-minutes must be positive, got {args.baseline_minutes}")
     if "diffusion" in args.rows and importlib.util.find_spec("diffusers") is None:

@@ -77,11 +77,13 @@ def dataset_flags(root: Path, repo_id: str) -> list[str]:
     return [f"--dataset.repo_id={repo_id}", f"--dataset.root={root}"]
 
 
-def collect_command(root: Path, repo_id: str, episodes: int) -> list[str]:
-    """Scripted-oracle block2block demos with the 4 seen blocks at IMAGE_SIZE, the data every stage trains on."""
+def collect_command(root: Path, repo_id: str, episodes: int, action_noise: float = 0.0) -> list[str]:
+    """Scripted-oracle block2block demos with the 4 seen blocks at IMAGE_SIZE, the data every stage trains on
+    (`action_noise` > 0: executed with that much noise, the oracle's actions recorded)."""
+    noise = [f"--action-noise={action_noise}"] if action_noise else []
     return [
         str(BIN / "slotwm-data"), "collect", "--task=block2block", "--blocks=4", f"--episodes={episodes}",
-        "--image-size", str(IMAGE_SIZE), str(IMAGE_SIZE), "--storage=image", "--workers=2",
+        "--image-size", str(IMAGE_SIZE), str(IMAGE_SIZE), "--storage=image", "--workers=2", *noise,
         f"--repo-id={repo_id}", f"--root={root}", "--resume",
     ]  # fmt: skip
 
