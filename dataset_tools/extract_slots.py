@@ -95,7 +95,7 @@ def extract_slots(
                 videos = [[s[image_key] for s in ep] for ep in samples]
                 slots = _encode_episodes(savi, videos, first_positions, device, torch)
                 for episode_samples, episode_slots in zip(samples, slots, strict=True):
-                    writer.add_episode("train", _frames(episode_samples, episode_slots, features))
+                    writer.add_episode("train", frames_with(episode_samples, SLOTS_KEY, episode_slots, features))
                 writer.advance(batch[-1] + 1)
                 progress.update(len(batch))
     return total
@@ -120,11 +120,13 @@ def _encode_episodes(savi, episodes: list[list], first_positions, device: str, t
     return [slots[e, :length] for e, length in enumerate(lengths)]
 
 
-def _frames(samples: list[dict], slots: np.ndarray, features: dict) -> list[dict]:
-    carried = [key for key in CARRIED_KEYS if key in features]
+def frames_with(samples: list[dict], new_key: str, values: np.ndarray, features: dict) -> list[dict]:
+    """An episode's source frames as frames of the output dataset: `values[t]` under `new_key`, and every other
+    output feature copied from the source frame (also used by `imagine`)."""
+    carried = [key for key in features if key != new_key]
     return [
         {
-            SLOTS_KEY: slots[t],
+            new_key: values[t],
             # LeRobot hands 1-element features back as scalars: restore the declared shape.
             **{key: sample[key].numpy().reshape(features[key]["shape"]) for key in carried},
             "task": sample["task"],

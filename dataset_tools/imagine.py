@@ -20,7 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from .arguments import add_output_arguments, output_target
-from .extract_slots import CARRIED_KEYS, SLOTS_KEY
+from .extract_slots import CARRIED_KEYS, SLOTS_KEY, frames_with
 from .writer import OutputTarget, ResumableDatasetWriter
 
 IMAGINED_SLOTS_KEY = "observation.imagined_slots"
@@ -81,7 +81,7 @@ def imagine_dataset(
                 imagined = _imagine_episode(
                     world_model, encoder, slots, samples[0]["task"], history, rollout, batch_frames
                 )
-                writer.add_episode("train", _frames(samples, imagined, features))
+                writer.add_episode("train", frames_with(samples, IMAGINED_SLOTS_KEY, imagined, features))
                 writer.advance(e + 1)
                 progress.update(1)
     return total
@@ -100,19 +100,6 @@ def _imagine_episode(world_model, encoder, slots, instruction: str, history: int
             batch = slots[windows[first : first + batch_frames]]  # (b, history, K, D)
             out.append(world_model.rollout(batch, text.expand(len(batch), -1), rollout))
     return torch.cat(out).cpu().numpy().astype(np.float32)
-
-
-def _frames(samples: list[dict], imagined: np.ndarray, features: dict) -> list[dict]:
-    kept = [key for key in features if key != IMAGINED_SLOTS_KEY]
-    return [
-        {
-            IMAGINED_SLOTS_KEY: imagined[t],
-            # LeRobot hands 1-element features back as scalars: restore the declared shape.
-            **{key: sample[key].numpy().reshape(features[key]["shape"]) for key in kept},
-            "task": sample["task"],
-        }
-        for t, sample in enumerate(samples)
-    ]
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:
