@@ -13,7 +13,7 @@ BENCH_STAMP := $(VENV)/.installed-bench
 # torch 10-40x slower (benchmarks/RESULTS_speed.md).
 export OMP_WAIT_POLICY := PASSIVE
 
-.PHONY: install lint test demo reproduce clean
+.PHONY: install lint test demo reproduce recipe clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || { test -n "$(PYTHON312)" || { echo "error: python3.12 not found (lerobot 0.6.1 needs Python >= 3.12)"; exit 1; }; \
@@ -43,6 +43,16 @@ demo: $(STAMP)
 # make reproduce REPRODUCE_FLAGS="--episodes 50 --out outputs/reproduce50" (see benchmarks/reproduce_table1.py --help).
 reproduce: $(BENCH_STAMP)
 	HF_HUB_OFFLINE=1 OMP_NUM_THREADS=1 $(PY) benchmarks/reproduce_table1.py $(REPRODUCE_FLAGS)
+
+# The CPU recipe (benchmarks/RESULTS_cpu_recipe.md, Session 11): the whole pipeline from 2,000 demos collected with
+# action noise to the 200-episode evaluation, for the row that succeeds on a CPU (no world model: the current slots +
+# the instruction's queries over them); about 2 hours on 2 cores. Its table: $(RECIPE_OUT)/RESULTS.md (make recipe RECIPE_OUT=... elsewhere).
+RECIPE_OUT ?= outputs/recipe
+RECIPE_FLAGS := --out $(RECIPE_OUT) --demos 2000 --action-noise 0.01 --savi-steps 3000 --action-decoder-steps 10000 \
+	--decoder-flag=--policy.action_decoder.instruction_queries=2 --decoder-flag=--policy.action_decoder.slot_identity=true \
+	--decoder-flag=--policy.optimizer_lr=5e-4 --rows no_world_model --columns seen_0.05
+recipe: $(STAMP)
+	HF_HUB_OFFLINE=1 OMP_NUM_THREADS=1 $(PY) benchmarks/reproduce_table1.py $(RECIPE_FLAGS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info

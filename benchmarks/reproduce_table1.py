@@ -83,6 +83,13 @@ ACTION_DECODER_FLAGS = {
         "--policy.action_decoder.slot_identity=true",
     ],
 }  # fmt: skip
+
+
+def uses_world_model(row: str) -> bool:
+    """Whether an action-decoder row reads the world model's rollout (all but the 0-future-steps ablation)."""
+    return "--policy.action_decoder.num_future=0" not in ACTION_DECODER_FLAGS[row]
+
+
 # LeRobot's policies, from scratch (nothing can be downloaded) at 64x64; why each choice: table1_report.setup_section.
 BASELINE_FLAGS = {
     "diffusion": [
@@ -158,9 +165,11 @@ class Experiment:
         --savi-flag values: a later stage refuses an earlier one's SAVi unless it repeats its architecture."""
         steps = steps or config_value(stage, "steps")
         log_freq = min(config_value(stage, "log_freq"), steps)  # at least one log line: the speed table reads it
+        # Many more steps than the config's would write a checkpoint every few hundred steps: at most ~10 per run.
+        save_freq = max(config_value(stage, "save_freq"), math.ceil(steps / 10))
         self.train(
             run, title, CONFIGS / f"{stage}.json", steps, *dataset_flags(dataset, repo_id), f"--log_freq={log_freq}",
-            *extra, *self.args.savi_flag,
+            f"--save_freq={save_freq}", *extra, *self.args.savi_flag,
         )  # fmt: skip
 
     # --- the steps ----------------------------------------------------------------------------------------------------
@@ -201,22 +210,31 @@ class Experiment:
             str(BIN / "slotwm-quality"), "world-model", f"--checkpoint={self.layout.checkpoint('world_model')}",
             f"--out={out}", f"--episodes={self.args.quality_episodes}", "--device=cpu",
         ])  # fmt: skip
-        layout = self.layout
-        command = imagine_command(
-            layout.checkpoint("world_model"), layout.slots, SLOTS_REPO_ID, layout.imagined, IMAGINED_REPO_ID
-        )
-        self.run("imagine", "5. store the world model's rollouts", layout.imagined, command)
+        if any(uses_world_model(row) for row in self.decoder_rows()):
+            layout = self.layout
+            command = imagine_command(
+                layout.checkpoint("world_model"), layout.slots, SLOTS_REPO_ID, layout.imagined, IMAGINED_REPO_ID
+            )
+            self.run("imagine", "5. store the world model's rollouts", layout.imagined, command)
 
-    def train_action_decoders(self) -> None:
+    def decoder_rows(self) -> list[str]:
         """Ours first, also when its row is not asked for but a baseline's budget needs its wall time."""
         budget_needs_ours = self.args.baseline_minutes is None and set(self.args.rows) & set(BASELINE_ROWS)
-        for row, flags in ACTION_DECODER_FLAGS.items():
-            if row in self.args.rows or (row == "ours" and budget_needs_ours):
-                self.train_stage(
-                    row, f"6. train the action decoder, {ROWS[row]}", "action_decoder", self.layout.imagined,
-                    IMAGINED_REPO_ID, self.args.action_decoder_steps,
-                    f"--policy.init_from={self.layout.checkpoint('world_model')}", *flags, *self.args.decoder_flag,
-                )  # fmt: skip
+        return [row for row in ACTION_DECODER_FLAGS if row in self.args.rows or (row == "ours" and budget_needs_ours)]
+
+    def train_action_decoders(self) -> None:
+        """Rows that read the world model's rollouts train on the imagined dataset, the others on the slots (so a
+        run of only the no-world-model row skips `imagine`)."""
+        layout = self.layout
+        for row in self.decoder_rows():
+            dataset, repo_id = (
+                (layout.imagined, IMAGINED_REPO_ID) if uses_world_model(row) else (layout.slots, SLOTS_REPO_ID)
+            )
+            self.train_stage(
+                row, f"6. train the action decoder, {ROWS[row]}", "action_decoder", dataset, repo_id,
+                self.args.action_decoder_steps, f"--policy.init_from={layout.checkpoint('world_model')}",
+                *ACTION_DECODER_FLAGS[row], *self.args.decoder_flag,
+            )  # fmt: skip
 
     def train_baselines(self) -> None:
         for row in BASELINE_ROWS:
