@@ -295,6 +295,28 @@ def test_tracked_slot_attends_near_its_position_and_moves_to_its_attention_centr
     assert attention[0, 0, far].max() > 0.1
 
 
+def test_last_slot_tracking_width_widens_only_the_last_tracked_slots_reach():
+    """The pusher's slot may take the whole arm: a wide last width gives the last tracked slot far pixels, while
+    the other tracked slot stays as narrow as before."""
+    torch.manual_seed(0)
+    config = dict(num_conditioned_slots=2, position_tracking=True, tracking_width=0.08)
+    narrow = SAVi(tiny_config(**config))
+    wide = SAVi(tiny_config(**config, last_slot_tracking_width=1.0))
+    wide.load_state_dict(narrow.state_dict())
+    video = moving_squares_video(1, 1, 16)
+    positions = torch.tensor([[[0.2, 0.2], [0.8, 0.7]]])
+    centres = narrow.slot_attention.pixel_centres
+    far = [(centres - positions[0, slot]).norm(dim=-1) > 4 * 0.08 for slot in range(2)]
+    with torch.no_grad():
+        _, narrow_attention, _ = narrow.step(video[:, 0], narrow.initial_state(1, positions))
+        _, wide_attention, _ = wide.step(video[:, 0], wide.initial_state(1, positions))
+    assert narrow_attention[0, 1, far[1]].max() < 1e-3
+    assert wide_attention[0, 1, far[1]].max() > 0.1
+    assert wide_attention[0, 0, far[0]].max() < 1e-3
+    with pytest.raises(ValueError, match="last_slot_tracking_width must be > 0"):
+        tiny_config(**config, last_slot_tracking_width=0.0)
+
+
 def test_tracked_positions_learn_to_follow_moving_objects():
     torch.manual_seed(0)
     model = SAVi(tiny_config(num_conditioned_slots=2, position_loss_weight=1.0, position_tracking=True,

@@ -86,6 +86,10 @@ class SAViConfig:
     # `position_loss_weight` the centroids are also trained towards the objects' positions.
     position_tracking: bool = False
     tracking_width: float = 0.08
+    # The last conditioned slot's width instead (None: tracking_width). In Language-Table that slot starts on the
+    # pusher, whose object, the arm, is 61 % of the foreground and reaches far beyond any 5-pixel prior: a wide
+    # width lets the slot take the whole arm (benchmarks/RESULTS_cpu_recipe.md, Session 11).
+    last_slot_tracking_width: float | None = None
 
     def __post_init__(self):
         for name in ("num_slots", "slot_dim", "image_size", "num_iterations", "predictor_num_layers", "clip_len"):
@@ -135,6 +139,10 @@ class SAViConfig:
             )
         if self.tracking_width <= 0:
             raise ValueError(f"SAViConfig.tracking_width must be > 0, got {self.tracking_width}")
+        if self.last_slot_tracking_width is not None and self.last_slot_tracking_width <= 0:
+            raise ValueError(
+                f"SAViConfig.last_slot_tracking_width must be > 0 (or None), got {self.last_slot_tracking_width}"
+            )
         if self.position_loss_weight < 0 or self.saturation_loss_weight < 0:
             raise ValueError("SAViConfig.position_loss_weight and saturation_loss_weight must be >= 0")
         if self.predictor_residual and not self.predictor_lstm:
@@ -257,8 +265,8 @@ class SlotAttention(nn.Module):
     among the slots, and each slot is then updated with the mean of the pixels it won.
 
     With `tracking_grid_size`, the first slots may come with positions (y, x): their logits get a Gaussian
-    log-prior of width `tracking_width` around them, and each position moves to its slot's attention centroid
-    after every iteration.
+    log-prior of width `tracking_width` around them (the last of them `last_tracking_width`, if given), and each
+    position moves to its slot's attention centroid after every iteration.
     """
 
     def __init__(
@@ -270,11 +278,12 @@ class SlotAttention(nn.Module):
         epsilon: float = 1e-6,
         tracking_grid_size: int | None = None,
         tracking_width: float = 0.08,
+        last_tracking_width: float | None = None,
     ):
         super().__init__()
         self.num_iterations = num_iterations
         self.epsilon = epsilon
-        self.tracking_width = tracking_width
+        self.tracking_width, self.last_tracking_width = tracking_width, last_tracking_width
         if tracking_grid_size is not None:
             self.register_buffer("pixel_centres", pixel_centres(tracking_grid_size), persistent=False)
         self.scale = slot_dim**-0.5
@@ -321,7 +330,10 @@ class SlotAttention(nn.Module):
     def _log_prior(self, positions: Tensor) -> Tensor:
         """(B, P, 2) -> (B, P, N): a Gaussian's log-density around each position, up to a constant."""
         squared_distance = (self.pixel_centres[None, None] - positions[:, :, None]).pow(2).sum(dim=-1)
-        return -squared_distance / (2 * self.tracking_width**2)
+        widths = torch.full((positions.shape[1], 1), self.tracking_width, device=positions.device)
+        if self.last_tracking_width is not None:
+            widths[-1] = self.last_tracking_width
+        return -squared_distance / (2 * widths**2)
 
 
 class SlotPredictor(nn.Module):
@@ -438,6 +450,7 @@ class SAVi(nn.Module):
             config.num_iterations,
             tracking_grid_size=config.feature_grid_size if config.position_tracking else None,
             tracking_width=config.tracking_width,
+            last_tracking_width=config.last_slot_tracking_width,
         )
         self.predictor = SlotPredictor(config)
         self.decoder = SpatialBroadcastDecoder(config)
