@@ -1,0 +1,37 @@
+"""The plan of `make reproduce` / `make recipe` (benchmarks/reproduce_table1.py --dry-run: the commands, none run)."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+SCRIPT = Path(__file__).parents[1] / "benchmarks" / "reproduce_table1.py"
+
+
+def planned_commands(out: Path, *flags: str) -> list[str]:
+    result = subprocess.run(
+        [sys.executable, str(SCRIPT), f"--out={out}", "--dry-run", "--columns", "seen_0.05", *flags],
+        capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    return [line for line in result.stdout.splitlines() if line.startswith("[reproduce]")]
+
+
+def decoder_command(commands: list[str], row_title: str) -> str:
+    (command,) = [line for line in commands if f"train the action decoder, {row_title}" in line]
+    return command
+
+
+def test_the_no_world_model_row_alone_skips_imagine_and_trains_on_the_slots(tmp_path):
+    commands = planned_commands(tmp_path, "--rows", "no_world_model", "--action-decoder-steps", "10000")
+    assert not [line for line in commands if "imagine" in line]
+    decoder = decoder_command(commands, "ours w/o world model")
+    assert f"--dataset.root={tmp_path / 'data' / 'slots'} " in decoder
+    # 10,000 steps at the config's save_freq (200) would write 50 checkpoints: at most ~10 per run.
+    assert "--save_freq=1000 " in decoder and "--steps=10000" in decoder
+
+
+def test_rows_with_future_steps_read_the_stored_rollouts(tmp_path):
+    commands = planned_commands(tmp_path, "--rows", "ours", "no_world_model")
+    assert len([line for line in commands if "slotwm-data imagine" in line]) == 1
+    imagined = tmp_path / "data" / "imagined"
+    assert f"--dataset.root={imagined} " in decoder_command(commands, "ours (")
+    assert f"--dataset.root={tmp_path / 'data' / 'slots'} " in decoder_command(commands, "ours w/o world model")
