@@ -208,15 +208,16 @@ def test_init_from_a_checkpoint_with_other_slot_sizes_is_refused(stage_checkpoin
 def test_later_stages_take_savis_training_only_fields_from_the_checkpoint(stage_checkpoints, tiny_t5):
     """A SAVi fine-tuned on longer clips feeds stages whose configs still say the first clip length."""
     root, _, _ = stage_checkpoints
-    config = make_config("world_model", tiny_t5, init_from=root / "savi", savi=tiny_savi(clip_len=7))
-    assert SlotWMPolicy(config).config.savi.clip_len == 3
+    savi = tiny_savi(clip_len=7, last_slot_tracking_width=0.5)
+    config = SlotWMPolicy(make_config("world_model", tiny_t5, init_from=root / "savi", savi=savi)).config
+    assert (config.savi.clip_len, config.savi.last_slot_tracking_width) == (3, None)
 
 
 def test_savi_stage_fine_tunes_a_savi_checkpoint_on_other_clips(stage_checkpoints, tiny_t5):
     root, _, policies = stage_checkpoints
-    config = make_config("savi", tiny_t5, init_from=root / "savi", savi=tiny_savi(clip_len=7))
+    config = make_config("savi", tiny_t5, init_from=root / "savi", savi=tiny_savi(clip_len=7, tracking_width=0.2))
     fine_tuned = SlotWMPolicy(config)
-    assert fine_tuned.config.savi.clip_len == 7
+    assert (fine_tuned.config.savi.clip_len, fine_tuned.config.savi.tracking_width) == (7, 0.2)
     for name, tensor in policies["savi"].savi.state_dict().items():
         assert torch.equal(fine_tuned.savi.state_dict()[name], tensor), name
     with pytest.raises(ValueError, match=r"--policy.savi.slot_mlp_dim=32 \(checkpoint\) vs 8"):
