@@ -2,8 +2,8 @@
 
 For a position-tracking SAVi checkpoint, on held-out episodes (as `slotwm-quality savi` renders them): FG-ARI and mBO
 with the last conditioned slot's (the pusher's) tracking width set to each of --widths at inference (no retraining),
-the share of the arm's pixels that the pusher's slot wins, and the FG-ARI the same slots would score if every arm
-pixel went to the pusher's slot (the arm's share of the foreground is printed beside it).
+the shares of the arm's pixels that the pusher's slot and the learned (unconditioned) slots win, and the FG-ARI the
+same slots would score if every arm pixel went to the pusher's slot (the arm's share of the foreground beside it).
 
     python benchmarks/cpu_recipe/session11/arm_width.py --checkpoint <savi ckpt> --widths 0.08 0.5 1.0 --episodes 5
 """
@@ -41,12 +41,14 @@ def main() -> None:
             arm_to_pusher = np.where(arm, pusher_slot, slot_labels)
             scores.append((
                 fg_ari(true_labels, slot_labels, foreground), mean_best_overlap(true_labels, slot_labels, foreground),
-                (slot_labels[arm] == pusher_slot).mean(), fg_ari(true_labels, arm_to_pusher, foreground),
+                (slot_labels[arm] == pusher_slot).mean(), (slot_labels[arm] > pusher_slot).mean(),
+                fg_ari(true_labels, arm_to_pusher, foreground),
                 arm.sum() / foreground.sum(),
             ))  # fmt: skip
-        fg, mbo, arm_won, fg_arm, arm_share = np.mean(scores, axis=0)
+        fg, mbo, arm_won, arm_learned, fg_arm, arm_share = np.mean(scores, axis=0)
         print(
-            f"pusher width {width}: FG-ARI {fg:.3f}, mBO {mbo:.3f}, arm pixels in the pusher's slot {arm_won:.0%}; "
+            f"pusher width {width}: FG-ARI {fg:.3f}, mBO {mbo:.3f}, arm pixels in the pusher's slot {arm_won:.0%}, "
+            f"in the learned slots {arm_learned:.0%}; "
             f"with the arm all in it: FG-ARI {fg_arm:.3f} (arm {arm_share:.0%} of the foreground)",
             flush=True,
         )
