@@ -87,8 +87,9 @@ class SAViConfig:
     position_tracking: bool = False
     tracking_width: float = 0.08
     # The last conditioned slot's width instead (None: tracking_width). In Language-Table that slot starts on the
-    # pusher, whose object, the arm, is 61 % of the foreground and reaches far beyond any 5-pixel prior: a wide
-    # width lets the slot take the whole arm (benchmarks/RESULTS_cpu_recipe.md, Session 11).
+    # pusher, whose object, the arm, is 65 % of the foreground and reaches beyond a 5-pixel prior. Measured: a wide
+    # width does not make the slot take the arm, at inference, in a fine-tune or from scratch (FG-ARI fell; Finding
+    # 13 in benchmarks/RESULTS_cpu_recipe.md).
     last_slot_tracking_width: float | None = None
 
     def __post_init__(self):
