@@ -46,7 +46,8 @@ reproduce: $(BENCH_STAMP)
 
 # The CPU recipe (benchmarks/RESULTS_cpu_recipe.md, Session 11): the whole pipeline from 2,000 demos collected with
 # action noise to the 200-episode evaluation, for the row that succeeds on a CPU (no world model: the current slots +
-# the instruction's queries over them); about 2 hours on 2 cores. Its table: $(RECIPE_OUT)/RESULTS.md (make recipe RECIPE_OUT=... elsewhere).
+# the instruction's queries over them). Measured from a fresh clone: 97 minutes on 2 cores, 19.5 % at seen 0.05.
+# Its table: $(RECIPE_OUT)/RESULTS.md (`make recipe RECIPE_OUT=...` writes elsewhere; rerun to continue).
 RECIPE_OUT ?= outputs/recipe
 RECIPE_FLAGS := --out $(RECIPE_OUT) --demos 2000 --action-noise 0.01 --savi-steps 3000 --action-decoder-steps 10000 \
 	--decoder-flag=--policy.action_decoder.instruction_queries=2 --decoder-flag=--policy.action_decoder.slot_identity=true \
