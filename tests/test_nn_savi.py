@@ -296,8 +296,8 @@ def test_tracked_slot_attends_near_its_position_and_moves_to_its_attention_centr
 
 
 def test_last_slot_tracking_width_widens_only_the_last_tracked_slots_reach():
-    """The pusher's slot may take the whole arm: a wide last width gives the last tracked slot far pixels, while
-    the other tracked slot stays as narrow as before."""
+    """What lets the pusher's slot reach the whole arm: a wide last width gives the last tracked slot far pixels,
+    while the other tracked slot stays as narrow as before."""
     torch.manual_seed(0)
     config = dict(num_conditioned_slots=2, position_tracking=True, tracking_width=0.08)
     narrow = SAVi(tiny_config(**config))
