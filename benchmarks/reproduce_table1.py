@@ -85,9 +85,14 @@ ACTION_DECODER_FLAGS = {
 }  # fmt: skip
 
 
-def uses_world_model(row: str) -> bool:
-    """Whether an action-decoder row reads the world model's rollout (all but the 0-future-steps ablation)."""
-    return "--policy.action_decoder.num_future=0" not in ACTION_DECODER_FLAGS[row]
+NUM_FUTURE_FLAG = "--policy.action_decoder.num_future="
+
+
+def uses_world_model(decoder_flags: list[str]) -> bool:
+    """Whether an action decoder trained with these flags reads the world model's rollout: its number of future
+    steps is not 0 (as for lerobot-train, the last flag wins; none keeps the config's 10)."""
+    values = [flag.removeprefix(NUM_FUTURE_FLAG) for flag in decoder_flags if flag.startswith(NUM_FUTURE_FLAG)]
+    return not values or int(values[-1]) != 0
 
 
 # LeRobot's policies, from scratch (nothing can be downloaded) at 64x64; why each choice: table1_report.setup_section.
@@ -210,7 +215,7 @@ class Experiment:
             str(BIN / "slotwm-quality"), "world-model", f"--checkpoint={self.layout.checkpoint('world_model')}",
             f"--out={out}", f"--episodes={self.args.quality_episodes}", "--device=cpu",
         ])  # fmt: skip
-        if any(uses_world_model(row) for row in self.decoder_rows()):
+        if any(uses_world_model(self.decoder_flags(row)) for row in self.decoder_rows()):
             layout = self.layout
             command = imagine_command(
                 layout.checkpoint("world_model"), layout.slots, SLOTS_REPO_ID, layout.imagined, IMAGINED_REPO_ID
@@ -222,18 +227,22 @@ class Experiment:
         budget_needs_ours = self.args.baseline_minutes is None and set(self.args.rows) & set(BASELINE_ROWS)
         return [row for row in ACTION_DECODER_FLAGS if row in self.args.rows or (row == "ours" and budget_needs_ours)]
 
+    def decoder_flags(self, row: str) -> list[str]:
+        """The row's flags, then --decoder-flag's (later flags win in lerobot-train)."""
+        return [*ACTION_DECODER_FLAGS[row], *self.args.decoder_flag]
+
     def train_action_decoders(self) -> None:
         """Rows that read the world model's rollouts train on the imagined dataset, the others on the slots (so a
         run of only the no-world-model row skips `imagine`)."""
         layout = self.layout
         for row in self.decoder_rows():
+            flags = self.decoder_flags(row)
             dataset, repo_id = (
-                (layout.imagined, IMAGINED_REPO_ID) if uses_world_model(row) else (layout.slots, SLOTS_REPO_ID)
+                (layout.imagined, IMAGINED_REPO_ID) if uses_world_model(flags) else (layout.slots, SLOTS_REPO_ID)
             )
             self.train_stage(
                 row, f"6. train the action decoder, {ROWS[row]}", "action_decoder", dataset, repo_id,
-                self.args.action_decoder_steps, f"--policy.init_from={layout.checkpoint('world_model')}",
-                *ACTION_DECODER_FLAGS[row], *self.args.decoder_flag,
+                self.args.action_decoder_steps, f"--policy.init_from={layout.checkpoint('world_model')}", *flags,
             )  # fmt: skip
 
     def train_baselines(self) -> None:

@@ -35,3 +35,10 @@ def test_rows_with_future_steps_read_the_stored_rollouts(tmp_path):
     imagined = tmp_path / "data" / "imagined"
     assert f"--dataset.root={imagined} " in decoder_command(commands, "ours (")
     assert f"--dataset.root={tmp_path / 'data' / 'slots'} " in decoder_command(commands, "ours w/o world model")
+
+
+def test_a_decoder_flag_that_drops_the_future_steps_also_drops_imagine(tmp_path):
+    flag = "--decoder-flag=--policy.action_decoder.num_future=0"
+    commands = planned_commands(tmp_path, "--rows", "ours", flag)
+    assert not [line for line in commands if "imagine" in line]
+    assert f"--dataset.root={tmp_path / 'data' / 'slots'} " in decoder_command(commands, "ours (")
