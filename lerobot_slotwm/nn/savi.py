@@ -91,6 +91,12 @@ class SAViConfig:
     # width does not make the slot take the arm, at inference, in a fine-tune or from scratch (FG-ARI fell; Finding
     # 13 in benchmarks/RESULTS_cpu_recipe.md).
     last_slot_tracking_width: float | None = None
+    # Not in the paper, off by default; needs position_tracking. The last conditioned slot's prior takes the shape of
+    # Language-Table's arm, which comes down from the top of the image to the pusher: a Gaussian (that slot's width)
+    # around the half-line going up from the pusher's position, anchored in every frame on the position it is given
+    # (the robot knows where its effector is) instead of its tracked centroid. 98 % of the arm's pixels lie within
+    # 2 x 0.08 of that half-line (measured; benchmarks/RESULTS_cpu_recipe.md, Finding 14).
+    arm_prior: bool = False
 
     def __post_init__(self):
         for name in ("num_slots", "slot_dim", "image_size", "num_iterations", "predictor_num_layers", "clip_len"):
@@ -138,6 +144,8 @@ class SAViConfig:
             raise ValueError(
                 "SAViConfig.position_tracking needs num_conditioned_slots > 0 (it tracks the conditioned slots)"
             )
+        if self.arm_prior and not self.position_tracking:
+            raise ValueError("SAViConfig.arm_prior needs position_tracking=True (it shapes the tracking prior)")
         if self.tracking_width <= 0:
             raise ValueError(f"SAViConfig.tracking_width must be > 0, got {self.tracking_width}")
         if self.last_slot_tracking_width is not None and self.last_slot_tracking_width <= 0:
@@ -267,7 +275,8 @@ class SlotAttention(nn.Module):
 
     With `tracking_grid_size`, the first slots may come with positions (y, x): their logits get a Gaussian
     log-prior of width `tracking_width` around them (the last of them `last_tracking_width`, if given), and each
-    position moves to its slot's attention centroid after every iteration.
+    position moves to its slot's attention centroid after every iteration. With `arm_prior` the last position is
+    an anchor instead: it stays put, and its prior is the Gaussian around the half-line going up from it.
     """
 
     def __init__(
@@ -280,11 +289,13 @@ class SlotAttention(nn.Module):
         tracking_grid_size: int | None = None,
         tracking_width: float = 0.08,
         last_tracking_width: float | None = None,
+        arm_prior: bool = False,
     ):
         super().__init__()
         self.num_iterations = num_iterations
         self.epsilon = epsilon
         self.tracking_width, self.last_tracking_width = tracking_width, last_tracking_width
+        self.arm_prior = arm_prior
         if tracking_grid_size is not None:
             self.register_buffer("pixel_centres", pixel_centres(tracking_grid_size), persistent=False)
         self.scale = slot_dim**-0.5
@@ -321,7 +332,8 @@ class SlotAttention(nn.Module):
             weights = attention + self.epsilon
             weights = weights / weights.sum(dim=-1, keepdim=True)
             if positions is not None:
-                positions = weights[:, : positions.shape[1]] @ self.pixel_centres
+                centroids = weights[:, : positions.shape[1]] @ self.pixel_centres
+                positions = torch.cat([centroids[:, :-1], positions[:, -1:]], 1) if self.arm_prior else centroids
             updates = torch.einsum("bkn,bnd->bkd", weights, values)
             slots = self.gru(updates.reshape(-1, slot_dim), previous.reshape(-1, slot_dim))
             slots = slots.reshape(batch_size, num_slots, slot_dim)
@@ -329,8 +341,13 @@ class SlotAttention(nn.Module):
         return slots, attention, positions
 
     def _log_prior(self, positions: Tensor) -> Tensor:
-        """(B, P, 2) -> (B, P, N): a Gaussian's log-density around each position, up to a constant."""
-        squared_distance = (self.pixel_centres[None, None] - positions[:, :, None]).pow(2).sum(dim=-1)
+        """(B, P, 2) -> (B, P, N): a Gaussian's log-density around each position (the last one's half-line, with
+        the arm prior), up to a constant."""
+        offset = self.pixel_centres[None, None] - positions[:, :, None]  # (B, P, N, 2) as (dy, dx), y grows down
+        if self.arm_prior:  # above the anchor only the horizontal distance counts
+            offset = torch.cat([offset[:, :-1], torch.stack([offset[:, -1:, :, 0].clamp(min=0),
+                                                             offset[:, -1:, :, 1]], dim=-1)], dim=1)  # fmt: skip
+        squared_distance = offset.pow(2).sum(dim=-1)
         widths = torch.full((positions.shape[1], 1), self.tracking_width, device=positions.device)
         if self.last_tracking_width is not None:
             widths[-1] = self.last_tracking_width
@@ -452,6 +469,7 @@ class SAVi(nn.Module):
             tracking_grid_size=config.feature_grid_size if config.position_tracking else None,
             tracking_width=config.tracking_width,
             last_tracking_width=config.last_slot_tracking_width,
+            arm_prior=config.arm_prior,
         )
         self.predictor = SlotPredictor(config)
         self.decoder = SpatialBroadcastDecoder(config)
@@ -473,25 +491,31 @@ class SAVi(nn.Module):
         tracked = positions if self.config.position_tracking else None
         return SAViState(slots=slots, lstm_hidden=lstm_hidden, lstm_cell=lstm_cell, is_first=True, positions=tracked)
 
-    def step(self, frame: Tensor, state: SAViState) -> tuple[Tensor, Tensor, SAViState]:
+    def step(self, frame: Tensor, state: SAViState, anchor: Tensor | None = None) -> tuple[Tensor, Tensor, SAViState]:
         """One frame (B, 3, H, W) -> slots (B, K, D), attention (B, K, N), next state.
 
         The predictor runs first (not before the first frame, which starts from the initial slots),
-        then slot attention refines its prediction on the new frame.
+        then slot attention refines its prediction on the new frame. With the arm prior, `anchor` (B, 2) is this
+        frame's (y, x) of the last conditioned slot's object (Language-Table's pusher).
         """
         self._check_images(frame, "frame", expected_ndim=4)
+        positions = state.positions
+        if self.config.arm_prior:
+            self._check_positions(anchor, frame.shape[0], "anchor (this frame's pusher position)", (2,))
+            positions = torch.cat([positions[:, :-1], anchor[:, None].to(positions)], dim=1)
         slots, lstm_hidden, lstm_cell = state.slots, state.lstm_hidden, state.lstm_cell
         if not state.is_first:
             slots, lstm_hidden, lstm_cell = self.predictor(slots, lstm_hidden, lstm_cell)
-        slots, attention, positions = self.slot_attention(self.encoder(frame), slots, state.positions)
+        slots, attention, positions = self.slot_attention(self.encoder(frame), slots, positions)
         return slots, attention, SAViState(slots, lstm_hidden, lstm_cell, is_first=False, positions=positions)
 
-    def encode(self, video: Tensor, positions: Tensor | None = None) -> Tensor:
+    def encode(self, video: Tensor, positions: Tensor | None = None, anchors: Tensor | None = None) -> Tensor:
         """Video (B, T, 3, H, W) -> slots (B, T, K, D), frame after frame from a fresh state.
 
-        `positions` (B, num_conditioned_slots, 2): a conditioned SAVi's first-frame object positions.
+        `positions` (B, num_conditioned_slots, 2): a conditioned SAVi's first-frame object positions; `anchors`
+        (B, T, 2): with the arm prior, the pusher's position in every frame.
         """
-        slots, _, _ = self._encode_with_attention(video, positions)
+        slots, _, _ = self._encode_with_attention(video, positions, anchors)
         return slots
 
     def decode(self, slots: Tensor) -> tuple[Tensor, Tensor]:
@@ -520,7 +544,8 @@ class SAVi(nn.Module):
             self._check_positions(
                 positions, video.shape[0], "positions", (video.shape[1], config.num_conditioned_slots, 2)
             )
-        slots, attention, tracked = self._encode_with_attention(video, None if positions is None else positions[:, 0])
+        first, anchors = (None, None) if positions is None else (positions[:, 0], positions[:, :, -1])
+        slots, attention, tracked = self._encode_with_attention(video, first, anchors)
         reconstruction, masks = self.decode(slots)
         squared_error = (reconstruction - video).pow(2)
         if config.saturation_loss_weight:
@@ -555,13 +580,17 @@ class SAVi(nn.Module):
             raise ValueError("SAVi.read_locations needs a SAVi trained with SAViConfig.position_loss_weight > 0")
         return self.position_readout(slots[..., : self.config.num_conditioned_slots, :])
 
-    def _encode_with_attention(self, video: Tensor, positions: Tensor | None) -> tuple[Tensor, Tensor, Tensor | None]:
+    def _encode_with_attention(
+        self, video: Tensor, positions: Tensor | None, anchors: Tensor | None
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
         """-> slots (B, T, K, D), attention (B, T, K, N), tracked positions (B, T, P, 2) or None."""
         self._check_images(video, "video", expected_ndim=5)
+        if self.config.arm_prior:
+            self._check_positions(anchors, video.shape[0], "anchors (the pusher's positions)", (video.shape[1], 2))
         state = self.initial_state(video.shape[0], positions)
         all_slots, all_attention, all_tracked = [], [], []
         for t in range(video.shape[1]):
-            slots, attention, state = self.step(video[:, t], state)
+            slots, attention, state = self.step(video[:, t], state, None if anchors is None else anchors[:, t])
             all_slots.append(slots)
             all_attention.append(attention)
             all_tracked.append(state.positions)
@@ -570,11 +599,13 @@ class SAVi(nn.Module):
 
     def _check_positions(self, positions: Tensor | None, batch_size: int, name: str, shape: tuple[int, ...]):
         if positions is None:
-            raise ValueError(
-                f"This SAVi is conditioned (num_conditioned_slots={self.config.num_conditioned_slots}): its first "
-                f"slots are made from the objects' positions, so {name} of shape (B, {', '.join(map(str, shape))}) "
-                f"is required"
+            why = (
+                "its arm prior is anchored on the pusher's position in every frame"
+                if name.startswith("anchor")
+                else f"its first slots are made from the objects' positions (num_conditioned_slots="
+                f"{self.config.num_conditioned_slots})"
             )
+            raise ValueError(f"This SAVi {why}, so {name} of shape (B, {', '.join(map(str, shape))}) is required")
         if tuple(positions.shape) != (batch_size, *shape):
             raise ValueError(
                 f"SAVi expects {name} of shape (B={batch_size}, {', '.join(map(str, shape))}) as (y, x) in [0, 1], "
