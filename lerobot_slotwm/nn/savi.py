@@ -97,6 +97,9 @@ class SAViConfig:
     # (the robot knows where its effector is) instead of its tracked centroid. 98 % of the arm's pixels lie within
     # 2 x 0.08 of that half-line (measured; benchmarks/RESULTS_cpu_recipe.md, Finding 14).
     arm_prior: bool = False
+    # Log-odds added to the pusher's slot's attention logits on its half-line (fading with the prior): without it the
+    # background slot still wins 86 % of the arm's pixels in attention, however wide the prior (measured, Finding 14).
+    arm_prior_bonus: float = 0.0
 
     def __post_init__(self):
         for name in ("num_slots", "slot_dim", "image_size", "num_iterations", "predictor_num_layers", "clip_len"):
@@ -146,6 +149,11 @@ class SAViConfig:
             )
         if self.arm_prior and not self.position_tracking:
             raise ValueError("SAViConfig.arm_prior needs position_tracking=True (it shapes the tracking prior)")
+        if self.arm_prior_bonus < 0 or (self.arm_prior_bonus and not self.arm_prior):
+            raise ValueError(
+                f"SAViConfig.arm_prior_bonus must be >= 0 and needs arm_prior=True, got {self.arm_prior_bonus} "
+                f"(arm_prior={self.arm_prior})"
+            )
         if self.tracking_width <= 0:
             raise ValueError(f"SAViConfig.tracking_width must be > 0, got {self.tracking_width}")
         if self.last_slot_tracking_width is not None and self.last_slot_tracking_width <= 0:
@@ -276,7 +284,8 @@ class SlotAttention(nn.Module):
     With `tracking_grid_size`, the first slots may come with positions (y, x): their logits get a Gaussian
     log-prior of width `tracking_width` around them (the last of them `last_tracking_width`, if given), and each
     position moves to its slot's attention centroid after every iteration. With `arm_prior` the last position is
-    an anchor instead: it stays put, and its prior is the Gaussian around the half-line going up from it.
+    an anchor instead: it stays put, and its prior is the Gaussian around the half-line going up from it, plus
+    `arm_prior_bonus` times that Gaussian's density (a head start over the other slots).
     """
 
     def __init__(
@@ -290,12 +299,13 @@ class SlotAttention(nn.Module):
         tracking_width: float = 0.08,
         last_tracking_width: float | None = None,
         arm_prior: bool = False,
+        arm_prior_bonus: float = 0.0,
     ):
         super().__init__()
         self.num_iterations = num_iterations
         self.epsilon = epsilon
         self.tracking_width, self.last_tracking_width = tracking_width, last_tracking_width
-        self.arm_prior = arm_prior
+        self.arm_prior, self.arm_prior_bonus = arm_prior, arm_prior_bonus
         if tracking_grid_size is not None:
             self.register_buffer("pixel_centres", pixel_centres(tracking_grid_size), persistent=False)
         self.scale = slot_dim**-0.5
@@ -351,7 +361,11 @@ class SlotAttention(nn.Module):
         widths = torch.full((positions.shape[1], 1), self.tracking_width, device=positions.device)
         if self.last_tracking_width is not None:
             widths[-1] = self.last_tracking_width
-        return -squared_distance / (2 * widths**2)
+        log_prior = -squared_distance / (2 * widths**2)
+        if self.arm_prior_bonus:
+            last = log_prior[:, -1:]
+            log_prior = torch.cat([log_prior[:, :-1], last + self.arm_prior_bonus * last.exp()], dim=1)
+        return log_prior
 
 
 class SlotPredictor(nn.Module):
@@ -470,6 +484,7 @@ class SAVi(nn.Module):
             tracking_width=config.tracking_width,
             last_tracking_width=config.last_slot_tracking_width,
             arm_prior=config.arm_prior,
+            arm_prior_bonus=config.arm_prior_bonus,
         )
         self.predictor = SlotPredictor(config)
         self.decoder = SpatialBroadcastDecoder(config)
