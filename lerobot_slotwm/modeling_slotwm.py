@@ -44,7 +44,8 @@ STAGE_MODULES = {
 # them, and a later stage takes them from its init_from checkpoint, so its configs need not repeat them and its
 # saved config says how SAVi trained.
 SAVI_TRAINING_FIELDS = (
-    "clip_len", "saturation_loss_weight", "tracking_width", "last_slot_tracking_width", "arm_prior", "arm_prior_bonus",
+    "clip_len", "saturation_loss_weight", "tracking_width", "last_slot_tracking_width", "arm_prior",
+    "arm_prior_exclusive",
 )  # fmt: skip
 # How far (relative to the slots' largest magnitude) a stored rollout may be from a live one: batching changes the
 # float rounding, another world model changes far more.

@@ -347,26 +347,24 @@ def test_arm_prior_reaches_up_from_the_given_anchor_in_every_frame():
         tiny_config(num_conditioned_slots=2, arm_prior=True)
 
 
-def test_arm_prior_bonus_lets_the_pushers_slot_win_its_half_line():
-    """Without the bonus the background slot still won 86 % of the arm's pixels in attention (Finding 14)."""
+def test_arm_prior_exclusive_keeps_the_learned_slots_off_the_pushers_half_line():
+    """Without it the background slot still won 86 % of the arm's pixels in attention (Finding 14)."""
     torch.manual_seed(0)
     config = dict(num_conditioned_slots=2, position_tracking=True, arm_prior=True)
-    plain, bonus = SAVi(tiny_config(**config)), SAVi(tiny_config(**config, arm_prior_bonus=6.0))
-    bonus.load_state_dict(plain.state_dict())
-    video, positions, anchor = (
-        moving_squares_video(1, 1, 16),
-        torch.tensor([[[0.2, 0.2], [0.8, 0.7]]]),
-        torch.tensor([[0.8, 0.7]]),
-    )
+    plain, exclusive = SAVi(tiny_config(**config)), SAVi(tiny_config(**config, arm_prior_exclusive=True))
+    exclusive.load_state_dict(plain.state_dict())
+    video, positions = moving_squares_video(1, 1, 16), torch.tensor([[[0.2, 0.2], [0.8, 0.7]]])
+    anchor = torch.tensor([[0.8, 0.7]])
     dy, dx = (plain.slot_attention.pixel_centres - anchor[0]).unbind(dim=-1)
-    on_the_half_line = (dy < 0) & (dx.abs() < 0.04)
+    band, outside = (dy < 0) & (dx.abs() < 0.15), (dx.abs() > 0.17) | (dy > 0.17)
     with torch.no_grad():
         _, plain_attention, _ = plain.step(video[:, 0], plain.initial_state(1, positions), anchor)
-        _, bonus_attention, _ = bonus.step(video[:, 0], bonus.initial_state(1, positions), anchor)
-    assert plain_attention[0, 1, on_the_half_line].mean() < 0.6
-    assert bonus_attention[0, 1, on_the_half_line].min() > 0.9
-    with pytest.raises(ValueError, match=r"arm_prior_bonus must be >= 0 and needs arm_prior=True, got 6.0"):
-        tiny_config(num_conditioned_slots=2, position_tracking=True, arm_prior_bonus=6.0)
+        _, exclusive_attention, _ = exclusive.step(video[:, 0], exclusive.initial_state(1, positions), anchor)
+    assert plain_attention[0, 2, band].max() > 0.3
+    assert exclusive_attention[0, 2, band].max() == 0
+    assert exclusive_attention[0, 2, outside].min() > 0.3  # elsewhere the learned slot still competes
+    with pytest.raises(ValueError, match=r"arm_prior_exclusive needs arm_prior=True"):
+        tiny_config(num_conditioned_slots=2, position_tracking=True, arm_prior_exclusive=True)
 
 
 def test_tracked_positions_learn_to_follow_moving_objects():

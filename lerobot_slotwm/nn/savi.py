@@ -97,9 +97,10 @@ class SAViConfig:
     # (the robot knows where its effector is) instead of its tracked centroid. 98 % of the arm's pixels lie within
     # 2 x 0.08 of that half-line (measured; benchmarks/RESULTS_cpu_recipe.md, Finding 14).
     arm_prior: bool = False
-    # Log-odds added to the pusher's slot's attention logits on its half-line (fading with the prior): without it the
-    # background slot still wins 86 % of the arm's pixels in attention, however wide the prior (measured, Finding 14).
-    arm_prior_bonus: float = 0.0
+    # With the arm prior, the learned (background) slots may not attend within 2 widths of the pusher's half-line:
+    # without it the background slot wins 86 % of the arm's pixels in attention, and a finite head start for the
+    # pusher's slot (log-odds 6) was trained away within 250 steps (measured, Finding 14).
+    arm_prior_exclusive: bool = False
 
     def __post_init__(self):
         for name in ("num_slots", "slot_dim", "image_size", "num_iterations", "predictor_num_layers", "clip_len"):
@@ -149,11 +150,8 @@ class SAViConfig:
             )
         if self.arm_prior and not self.position_tracking:
             raise ValueError("SAViConfig.arm_prior needs position_tracking=True (it shapes the tracking prior)")
-        if self.arm_prior_bonus < 0 or (self.arm_prior_bonus and not self.arm_prior):
-            raise ValueError(
-                f"SAViConfig.arm_prior_bonus must be >= 0 and needs arm_prior=True, got {self.arm_prior_bonus} "
-                f"(arm_prior={self.arm_prior})"
-            )
+        if self.arm_prior_exclusive and not self.arm_prior:
+            raise ValueError("SAViConfig.arm_prior_exclusive needs arm_prior=True (it reserves the arm prior's band)")
         if self.tracking_width <= 0:
             raise ValueError(f"SAViConfig.tracking_width must be > 0, got {self.tracking_width}")
         if self.last_slot_tracking_width is not None and self.last_slot_tracking_width <= 0:
@@ -284,8 +282,8 @@ class SlotAttention(nn.Module):
     With `tracking_grid_size`, the first slots may come with positions (y, x): their logits get a Gaussian
     log-prior of width `tracking_width` around them (the last of them `last_tracking_width`, if given), and each
     position moves to its slot's attention centroid after every iteration. With `arm_prior` the last position is
-    an anchor instead: it stays put, and its prior is the Gaussian around the half-line going up from it, plus
-    `arm_prior_bonus` times that Gaussian's density (a head start over the other slots).
+    an anchor instead: it stays put, and its prior is the Gaussian around the half-line going up from it; with
+    `arm_prior_exclusive` the slots without a position may not attend within 2 widths of that half-line.
     """
 
     def __init__(
@@ -299,13 +297,13 @@ class SlotAttention(nn.Module):
         tracking_width: float = 0.08,
         last_tracking_width: float | None = None,
         arm_prior: bool = False,
-        arm_prior_bonus: float = 0.0,
+        arm_prior_exclusive: bool = False,
     ):
         super().__init__()
         self.num_iterations = num_iterations
         self.epsilon = epsilon
         self.tracking_width, self.last_tracking_width = tracking_width, last_tracking_width
-        self.arm_prior, self.arm_prior_bonus = arm_prior, arm_prior_bonus
+        self.arm_prior, self.arm_prior_exclusive = arm_prior, arm_prior_exclusive
         if tracking_grid_size is not None:
             self.register_buffer("pixel_centres", pixel_centres(tracking_grid_size), persistent=False)
         self.scale = slot_dim**-0.5
@@ -336,8 +334,11 @@ class SlotAttention(nn.Module):
             queries = self.to_query(self.norm_slots(slots))
             logits = torch.einsum("bkd,bnd->bkn", queries, keys) * self.scale
             if positions is not None:
-                logits = torch.cat([logits[:, : positions.shape[1]] + self._log_prior(positions),
-                                    logits[:, positions.shape[1]:]], dim=1)  # fmt: skip
+                log_prior = self._log_prior(positions)
+                learned = logits[:, positions.shape[1] :]
+                if self.arm_prior_exclusive:  # -2: 2 widths from the half-line
+                    learned = learned.masked_fill((log_prior[:, -1:] > -2).expand_as(learned), float("-inf"))
+                logits = torch.cat([logits[:, : positions.shape[1]] + log_prior, learned], dim=1)
             attention = logits.softmax(dim=1)
             weights = attention + self.epsilon
             weights = weights / weights.sum(dim=-1, keepdim=True)
@@ -361,11 +362,7 @@ class SlotAttention(nn.Module):
         widths = torch.full((positions.shape[1], 1), self.tracking_width, device=positions.device)
         if self.last_tracking_width is not None:
             widths[-1] = self.last_tracking_width
-        log_prior = -squared_distance / (2 * widths**2)
-        if self.arm_prior_bonus:
-            last = log_prior[:, -1:]
-            log_prior = torch.cat([log_prior[:, :-1], last + self.arm_prior_bonus * last.exp()], dim=1)
-        return log_prior
+        return -squared_distance / (2 * widths**2)
 
 
 class SlotPredictor(nn.Module):
@@ -484,7 +481,7 @@ class SAVi(nn.Module):
             tracking_width=config.tracking_width,
             last_tracking_width=config.last_slot_tracking_width,
             arm_prior=config.arm_prior,
-            arm_prior_bonus=config.arm_prior_bonus,
+            arm_prior_exclusive=config.arm_prior_exclusive,
         )
         self.predictor = SlotPredictor(config)
         self.decoder = SpatialBroadcastDecoder(config)
