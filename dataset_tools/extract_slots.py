@@ -89,13 +89,11 @@ def extract_slots(
                     [source[i] for i in range(episodes[e]["dataset_from_index"], episodes[e]["dataset_to_index"])]
                     for e in batch
                 ]
-                first_positions = anchors = None
+                first_positions = None
                 if savi.config.num_conditioned_slots:
                     first_positions = torch.stack([ep[0][OBJECT_LOCATIONS_KEY] for ep in samples])
-                if savi.config.arm_prior:  # the pusher's position in every frame
-                    anchors = [[s[OBJECT_LOCATIONS_KEY][-1] for s in ep] for ep in samples]
                 videos = [[s[image_key] for s in ep] for ep in samples]
-                slots = _encode_episodes(savi, videos, first_positions, device, torch, anchors)
+                slots = _encode_episodes(savi, videos, first_positions, device, torch)
                 for episode_samples, episode_slots in zip(samples, slots, strict=True):
                     writer.add_episode("train", frames_with(episode_samples, SLOTS_KEY, episode_slots, features))
                 writer.advance(batch[-1] + 1)
@@ -103,28 +101,20 @@ def extract_slots(
     return total
 
 
-def _encode_episodes(
-    savi, episodes: list[list], first_positions, device: str, torch, anchors: list[list] | None = None
-) -> list[np.ndarray]:
+def _encode_episodes(savi, episodes: list[list], first_positions, device: str, torch) -> list[np.ndarray]:
     """Run SAVi over several whole episodes at once, frame by frame; shorter episodes are padded with their last
-    frame (those slots are dropped). `first_positions` (E, n, 2): a conditioned SAVi's first-frame object positions;
-    `anchors`: with the arm prior, each episode's (2,) pusher position per frame. Returns one (T_e, K, D) float32
-    array per episode."""
+    frame (those slots are dropped). `first_positions` (E, n, 2): a conditioned SAVi's first-frame object positions.
+    Returns one (T_e, K, D) float32 array per episode."""
     lengths = [len(frames) for frames in episodes]
-
-    def pad(sequences: list[list]):
-        return torch.stack([torch.stack(seq + [seq[-1]] * (max(lengths) - len(seq))) for seq in sequences]).to(device)
-
-    padded = pad(episodes) * 2 - 1  # (E, T, 3, H, W) in [-1, 1]
-    padded_anchors = None if anchors is None else pad(anchors)  # (E, T, 2)
+    padded = torch.stack([torch.stack(frames + [frames[-1]] * (max(lengths) - len(frames))) for frames in episodes])
+    padded = padded.to(device) * 2 - 1  # (E, T, 3, H, W) in [-1, 1]
     with torch.no_grad():
         if first_positions is not None:
             first_positions = first_positions.to(device)
         state = savi.initial_state(len(episodes), first_positions)
         per_frame = []
         for t in range(padded.shape[1]):
-            anchor = None if padded_anchors is None else padded_anchors[:, t]
-            slots, _, state = savi.step(padded[:, t], state, anchor)
+            slots, _, state = savi.step(padded[:, t], state)
             per_frame.append(slots)
         slots = torch.stack(per_frame, dim=1).cpu().numpy().astype(np.float32)
     return [slots[e, :length] for e, length in enumerate(lengths)]

@@ -40,13 +40,10 @@ STAGE_MODULES = {
     "world_model": ("savi", "world_model"),
     "action_decoder": ("savi", "world_model", "action_decoder"),
 }
-# SAVi fields that shape no weight (the clips it saw, its loss, its tracking prior): a fine-tune may change
+# SAVi fields that shape no weight (the clips it saw, its loss, its tracking prior's widths): a fine-tune may change
 # them, and a later stage takes them from its init_from checkpoint, so its configs need not repeat them and its
 # saved config says how SAVi trained.
-SAVI_TRAINING_FIELDS = (
-    "clip_len", "saturation_loss_weight", "tracking_width", "last_slot_tracking_width", "arm_prior",
-    "arm_prior_exclusive",
-)  # fmt: skip
+SAVI_TRAINING_FIELDS = ("clip_len", "saturation_loss_weight", "tracking_width", "last_slot_tracking_width")
 # How far (relative to the slots' largest magnitude) a stored rollout may be from a live one: batching changes the
 # float rounding, another world model changes far more.
 IMAGINED_TOLERANCE = 1e-4
@@ -215,8 +212,7 @@ class SlotWMPolicy(PreTrainedPolicy):
             )
         if self._savi_state is None:
             self._savi_state = self.savi.initial_state(frame.shape[0], self._first_object_locations(batch))
-        anchor = self._first_object_locations(batch)[:, -1] if self.config.savi.arm_prior else None  # the pusher's
-        slots, _, self._savi_state = self.savi.step(frame * 2 - 1, self._savi_state, anchor)
+        slots, _, self._savi_state = self.savi.step(frame * 2 - 1, self._savi_state)
         history_len = self.config.world_model.history
         if not self._slot_history:
             self._slot_history = [slots] * history_len

@@ -317,56 +317,6 @@ def test_last_slot_tracking_width_widens_only_the_last_tracked_slots_reach():
         tiny_config(**config, last_slot_tracking_width=0.0)
 
 
-def test_arm_prior_reaches_up_from_the_given_anchor_in_every_frame():
-    """Language-Table's arm comes down from the top of the image to the pusher: the last tracked slot may take the
-    pixels above its anchor however far, not those far below or beside it, and the anchor is each frame's given
-    position, not the slot's centroid."""
-    torch.manual_seed(0)
-    config = dict(num_conditioned_slots=2, position_tracking=True, tracking_width=0.08)
-    model = SAVi(tiny_config(**config, arm_prior=True))
-    video = moving_squares_video(1, 2, 16)
-    positions = torch.tensor([[[0.2, 0.2], [0.8, 0.7]]])
-    anchors = torch.tensor([[0.8, 0.7], [0.6, 0.3]])
-    centres = model.slot_attention.pixel_centres
-    dy, dx = (centres - anchors[0]).unbind(dim=-1)
-    above = (dy < -0.4) & (dx.abs() < 0.04)
-    below_or_beside = ((dy > 4 * 0.08) | (dx.abs() > 4 * 0.08)) & ((centres - anchors[0]).norm(dim=-1) > 4 * 0.08)
-    with torch.no_grad():
-        _, attention, state = model.step(video[:, 0], model.initial_state(1, positions), anchors[None, 0])
-        assert attention[0, 1, above].min() > 1e-3
-        assert attention[0, 1, below_or_beside].max() < 1e-3
-        assert torch.equal(state.positions[0, 1], anchors[0])
-        assert not torch.equal(state.positions[0, 0], positions[0, 0])  # the other slot still tracks its centroid
-        _, _, state = model.step(video[:, 1], state, anchors[None, 1])
-        assert torch.equal(state.positions[0, 1], anchors[1])
-        out = model(video, torch.stack([positions[0, 0].expand(2, 2), anchors], dim=1)[None])  # (B, T, P, 2)
-        assert torch.equal(out["tracked_positions"][0, :, 1], anchors)
-        with pytest.raises(ValueError, match=r"anchor \(this frame's pusher position\) of shape \(B, 2\)"):
-            model.step(video[:, 0], model.initial_state(1, positions))
-    with pytest.raises(ValueError, match="arm_prior needs position_tracking=True"):
-        tiny_config(num_conditioned_slots=2, arm_prior=True)
-
-
-def test_arm_prior_exclusive_keeps_the_learned_slots_off_the_pushers_half_line():
-    """Without it the background slot still won 86 % of the arm's pixels in attention (Finding 14)."""
-    torch.manual_seed(0)
-    config = dict(num_conditioned_slots=2, position_tracking=True, arm_prior=True)
-    plain, exclusive = SAVi(tiny_config(**config)), SAVi(tiny_config(**config, arm_prior_exclusive=True))
-    exclusive.load_state_dict(plain.state_dict())
-    video, positions = moving_squares_video(1, 1, 16), torch.tensor([[[0.2, 0.2], [0.8, 0.7]]])
-    anchor = torch.tensor([[0.8, 0.7]])
-    dy, dx = (plain.slot_attention.pixel_centres - anchor[0]).unbind(dim=-1)
-    band, outside = (dy < 0) & (dx.abs() < 0.15), (dx.abs() > 0.17) | (dy > 0.17)
-    with torch.no_grad():
-        _, plain_attention, _ = plain.step(video[:, 0], plain.initial_state(1, positions), anchor)
-        _, exclusive_attention, _ = exclusive.step(video[:, 0], exclusive.initial_state(1, positions), anchor)
-    assert plain_attention[0, 2, band].max() > 0.3
-    assert exclusive_attention[0, 2, band].max() == 0
-    assert exclusive_attention[0, 2, outside].min() > 0.3  # elsewhere the learned slot still competes
-    with pytest.raises(ValueError, match=r"arm_prior_exclusive needs arm_prior=True"):
-        tiny_config(num_conditioned_slots=2, position_tracking=True, arm_prior_exclusive=True)
-
-
 def test_tracked_positions_learn_to_follow_moving_objects():
     torch.manual_seed(0)
     model = SAVi(tiny_config(num_conditioned_slots=2, position_loss_weight=1.0, position_tracking=True,

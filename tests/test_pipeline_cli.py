@@ -173,39 +173,3 @@ def test_extract_slots_refuses_frames_of_another_size_than_the_savi_and_writes_n
     with pytest.raises(ValueError, match=r"is 32x32, but the SAVi .* was trained on 16x16 frames.*--image-size 16 16"):
         extract_slots(str(tmp_path / "savi16"), "local/demos", str(oracle_demos), target)
     assert not target.root.exists()
-
-
-def test_extract_slots_anchors_an_arm_prior_savi_on_the_pushers_location_in_every_frame(oracle_demos, tmp_path):
-    """Episodes are encoded in a batch, padded: the slots must be each episode's own `SAVi.encode` with its
-    per-frame pusher locations (and differ from a pusher held where it started)."""
-    import torch
-    from lerobot.configs import FeatureType, PolicyFeature
-    from tiny_models import tiny_savi
-
-    from dataset_tools.extract_slots import extract_slots
-    from dataset_tools.writer import OutputTarget
-    from lerobot_slotwm.configuration_slotwm import SlotWMConfig
-    from lerobot_slotwm.modeling_slotwm import SlotWMPolicy
-
-    torch.manual_seed(0)
-    savi = tiny_savi(image_size=SIZE, num_slots=NUM_SLOTS, num_conditioned_slots=NUM_SLOTS - 1,
-                     position_tracking=True, arm_prior=True)  # fmt: skip
-    features = {
-        "observation.images.rgb": PolicyFeature(type=FeatureType.VISUAL, shape=(3, SIZE, SIZE)),
-        "observation.object_locations": PolicyFeature(type=FeatureType.STATE, shape=(NUM_SLOTS - 1, 2)),
-    }
-    policy = SlotWMPolicy(SlotWMConfig(device="cpu", savi=savi, input_features=features, push_to_hub=False)).eval()
-    policy.save_pretrained(tmp_path / "savi")
-    extract_slots(str(tmp_path / "savi"), "local/demos", str(oracle_demos), OutputTarget("local/s", tmp_path / "s"))
-    slots, demos = LeRobotDataset("local/s", root=tmp_path / "s"), LeRobotDataset("local/demos", root=oracle_demos)
-    for episode in demos.meta.episodes:
-        frames = [demos[i] for i in range(episode["dataset_from_index"], episode["dataset_to_index"])]
-        video = torch.stack([frame["observation.images.rgb"] for frame in frames])[None] * 2 - 1
-        locations = torch.stack([frame["observation.object_locations"] for frame in frames])[None]
-        with torch.no_grad():
-            expected = policy.savi.encode(video, locations[:, 0], locations[:, :, -1])[0]
-            held = policy.savi.encode(video, locations[:, 0], locations[:, :1, -1].expand(-1, len(frames), -1))[0]
-        stored = torch.stack([slots[i]["observation.slots"] for i in range(episode["dataset_from_index"],
-                                                                            episode["dataset_to_index"])])  # fmt: skip
-        assert torch.allclose(stored, expected, atol=1e-5)
-        assert not torch.allclose(stored, held, atol=1e-3)

@@ -325,33 +325,6 @@ def test_conditioned_policy_starts_from_the_first_frames_object_locations(condit
         policy.select_action({"observation.images.rgb": frames[0], "task": INSTRUCTIONS[:1]})
 
 
-def test_arm_prior_policy_reads_the_pushers_location_in_every_frame(tmp_path, tiny_t5):
-    """With the arm prior the last conditioned slot (the pusher's) is anchored on each frame's location, which the
-    robot knows from its own state; without it, later frames' locations are not read (test above)."""
-    torch.manual_seed(0)
-    savi_config = tiny_savi(num_conditioned_slots=1, position_tracking=True, arm_prior=True)
-    SlotWMPolicy(make_config("savi", tiny_t5, savi=savi_config)).save_pretrained(tmp_path / "savi")
-    world_model = SlotWMPolicy(make_config("world_model", tiny_t5, init_from=tmp_path / "savi", savi=savi_config))
-    world_model.save_pretrained(tmp_path / "world_model")
-    policy = SlotWMPolicy(
-        make_config("action_decoder", tiny_t5, init_from=tmp_path / "world_model", savi=savi_config)
-    ).eval()
-    frame = torch.rand(1, 3, SIZE, SIZE, generator=torch.Generator().manual_seed(5))
-    here, there = torch.tensor([[[0.3, 0.4]]]), torch.tensor([[[0.7, 0.6]]])
-    anchors = []
-    for later in (here, there):
-        policy.reset()
-        for positions in (here, later):
-            batch = {
-                "observation.images.rgb": frame,
-                "observation.object_locations": positions,
-                "task": INSTRUCTIONS[:1],
-            }
-            policy.select_action(batch)
-        anchors.append(policy._savi_state.positions[0, -1])
-    assert torch.equal(anchors[0], here[0, 0]) and torch.equal(anchors[1], there[0, 0])
-
-
 def test_stage_delta_indices():
     config = SlotWMConfig(device="cpu", stage="world_model")
     assert config.observation_delta_indices == list(range(-5, 11))

@@ -199,14 +199,11 @@ def test_savi_report_writes_scores_in_range_and_pictures(checkpoints, tmp_path):
     assert sorted(p.name for p in out.parent.iterdir()) == ["savi_quality"]  # no staging folder left behind
 
 
-@pytest.mark.parametrize("arm_prior", [False, True])
-def test_savi_report_runs_a_conditioned_savi_from_each_episodes_first_object_locations(tiny_t5, tmp_path, arm_prior):
+def test_savi_report_runs_a_conditioned_savi_from_each_episodes_first_object_locations(tiny_t5, tmp_path):
     # The report's default block set has 4 blocks: 5 slots start from the blocks' and the pusher's locations, 1
-    # (board, floor) is learned. With the arm prior the pusher's slot reads the pusher's location in every frame.
+    # (board, floor) is learned.
     torch.manual_seed(0)
-    savi = tiny_savi(
-        num_slots=6, num_conditioned_slots=5, position_loss_weight=1.0, position_tracking=True, arm_prior=arm_prior
-    )
+    savi = tiny_savi(num_slots=6, num_conditioned_slots=5, position_loss_weight=1.0, position_tracking=True)
     SlotWMPolicy(tiny_config("savi", tiny_t5, savi=savi)).save_pretrained(tmp_path / "conditioned_savi")
     out = tmp_path / "savi_quality"
     argv = ["savi", "--checkpoint", str(tmp_path / "conditioned_savi"), "--out", str(out), "--episodes", "1"]
@@ -219,7 +216,6 @@ def test_savi_report_runs_a_conditioned_savi_from_each_episodes_first_object_loc
     # And so are its tracked positions.
     assert len(metrics["tracking_error_by_frame"]) == 2 and len(metrics["tracking_error_by_object"]) == 5
     assert 0 < metrics["tracking_error"] < 1
-    assert (metrics["tracking_error_by_object"][-1] == 0) == arm_prior  # the anchor is the pusher's location
 
 
 @pytest.mark.parametrize("stage", ["world_model", "action_decoder"])

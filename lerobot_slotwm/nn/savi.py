@@ -91,16 +91,6 @@ class SAViConfig:
     # width does not make the slot take the arm, at inference, in a fine-tune or from scratch (FG-ARI fell; Finding
     # 13 in benchmarks/RESULTS_cpu_recipe.md).
     last_slot_tracking_width: float | None = None
-    # Not in the paper, off by default; needs position_tracking. The last conditioned slot's prior takes the shape of
-    # Language-Table's arm, which comes down from the top of the image to the pusher: a Gaussian (that slot's width)
-    # around the half-line going up from the pusher's position, anchored in every frame on the position it is given
-    # (the robot knows where its effector is) instead of its tracked centroid. 98 % of the arm's pixels lie within
-    # 2 x 0.08 of that half-line (measured; benchmarks/RESULTS_cpu_recipe.md, Finding 14).
-    arm_prior: bool = False
-    # With the arm prior, the learned (background) slots may not attend within 2 widths of the pusher's half-line:
-    # without it the background slot wins 86 % of the arm's pixels in attention, and a finite head start for the
-    # pusher's slot (log-odds 6) was trained away within 250 steps (measured, Finding 14).
-    arm_prior_exclusive: bool = False
 
     def __post_init__(self):
         for name in ("num_slots", "slot_dim", "image_size", "num_iterations", "predictor_num_layers", "clip_len"):
@@ -148,10 +138,6 @@ class SAViConfig:
             raise ValueError(
                 "SAViConfig.position_tracking needs num_conditioned_slots > 0 (it tracks the conditioned slots)"
             )
-        if self.arm_prior and not self.position_tracking:
-            raise ValueError("SAViConfig.arm_prior needs position_tracking=True (it shapes the tracking prior)")
-        if self.arm_prior_exclusive and not self.arm_prior:
-            raise ValueError("SAViConfig.arm_prior_exclusive needs arm_prior=True (it reserves the arm prior's band)")
         if self.tracking_width <= 0:
             raise ValueError(f"SAViConfig.tracking_width must be > 0, got {self.tracking_width}")
         if self.last_slot_tracking_width is not None and self.last_slot_tracking_width <= 0:
@@ -281,9 +267,7 @@ class SlotAttention(nn.Module):
 
     With `tracking_grid_size`, the first slots may come with positions (y, x): their logits get a Gaussian
     log-prior of width `tracking_width` around them (the last of them `last_tracking_width`, if given), and each
-    position moves to its slot's attention centroid after every iteration. With `arm_prior` the last position is
-    an anchor instead: it stays put, and its prior is the Gaussian around the half-line going up from it; with
-    `arm_prior_exclusive` the slots without a position may not attend within 2 widths of that half-line.
+    position moves to its slot's attention centroid after every iteration.
     """
 
     def __init__(
@@ -296,14 +280,11 @@ class SlotAttention(nn.Module):
         tracking_grid_size: int | None = None,
         tracking_width: float = 0.08,
         last_tracking_width: float | None = None,
-        arm_prior: bool = False,
-        arm_prior_exclusive: bool = False,
     ):
         super().__init__()
         self.num_iterations = num_iterations
         self.epsilon = epsilon
         self.tracking_width, self.last_tracking_width = tracking_width, last_tracking_width
-        self.arm_prior, self.arm_prior_exclusive = arm_prior, arm_prior_exclusive
         if tracking_grid_size is not None:
             self.register_buffer("pixel_centres", pixel_centres(tracking_grid_size), persistent=False)
         self.scale = slot_dim**-0.5
@@ -334,17 +315,13 @@ class SlotAttention(nn.Module):
             queries = self.to_query(self.norm_slots(slots))
             logits = torch.einsum("bkd,bnd->bkn", queries, keys) * self.scale
             if positions is not None:
-                log_prior = self._log_prior(positions)
-                learned = logits[:, positions.shape[1] :]
-                if self.arm_prior_exclusive:  # -2: 2 widths from the half-line
-                    learned = learned.masked_fill((log_prior[:, -1:] > -2).expand_as(learned), float("-inf"))
-                logits = torch.cat([logits[:, : positions.shape[1]] + log_prior, learned], dim=1)
+                logits = torch.cat([logits[:, : positions.shape[1]] + self._log_prior(positions),
+                                    logits[:, positions.shape[1]:]], dim=1)  # fmt: skip
             attention = logits.softmax(dim=1)
             weights = attention + self.epsilon
             weights = weights / weights.sum(dim=-1, keepdim=True)
             if positions is not None:
-                centroids = weights[:, : positions.shape[1]] @ self.pixel_centres
-                positions = torch.cat([centroids[:, :-1], positions[:, -1:]], 1) if self.arm_prior else centroids
+                positions = weights[:, : positions.shape[1]] @ self.pixel_centres
             updates = torch.einsum("bkn,bnd->bkd", weights, values)
             slots = self.gru(updates.reshape(-1, slot_dim), previous.reshape(-1, slot_dim))
             slots = slots.reshape(batch_size, num_slots, slot_dim)
@@ -352,13 +329,8 @@ class SlotAttention(nn.Module):
         return slots, attention, positions
 
     def _log_prior(self, positions: Tensor) -> Tensor:
-        """(B, P, 2) -> (B, P, N): a Gaussian's log-density around each position (the last one's half-line, with
-        the arm prior), up to a constant."""
-        offset = self.pixel_centres[None, None] - positions[:, :, None]  # (B, P, N, 2) as (dy, dx), y grows down
-        if self.arm_prior:  # above the anchor only the horizontal distance counts
-            offset = torch.cat([offset[:, :-1], torch.stack([offset[:, -1:, :, 0].clamp(min=0),
-                                                             offset[:, -1:, :, 1]], dim=-1)], dim=1)  # fmt: skip
-        squared_distance = offset.pow(2).sum(dim=-1)
+        """(B, P, 2) -> (B, P, N): a Gaussian's log-density around each position, up to a constant."""
+        squared_distance = (self.pixel_centres[None, None] - positions[:, :, None]).pow(2).sum(dim=-1)
         widths = torch.full((positions.shape[1], 1), self.tracking_width, device=positions.device)
         if self.last_tracking_width is not None:
             widths[-1] = self.last_tracking_width
@@ -480,8 +452,6 @@ class SAVi(nn.Module):
             tracking_grid_size=config.feature_grid_size if config.position_tracking else None,
             tracking_width=config.tracking_width,
             last_tracking_width=config.last_slot_tracking_width,
-            arm_prior=config.arm_prior,
-            arm_prior_exclusive=config.arm_prior_exclusive,
         )
         self.predictor = SlotPredictor(config)
         self.decoder = SpatialBroadcastDecoder(config)
@@ -503,31 +473,25 @@ class SAVi(nn.Module):
         tracked = positions if self.config.position_tracking else None
         return SAViState(slots=slots, lstm_hidden=lstm_hidden, lstm_cell=lstm_cell, is_first=True, positions=tracked)
 
-    def step(self, frame: Tensor, state: SAViState, anchor: Tensor | None = None) -> tuple[Tensor, Tensor, SAViState]:
+    def step(self, frame: Tensor, state: SAViState) -> tuple[Tensor, Tensor, SAViState]:
         """One frame (B, 3, H, W) -> slots (B, K, D), attention (B, K, N), next state.
 
         The predictor runs first (not before the first frame, which starts from the initial slots),
-        then slot attention refines its prediction on the new frame. With the arm prior, `anchor` (B, 2) is this
-        frame's (y, x) of the last conditioned slot's object (Language-Table's pusher).
+        then slot attention refines its prediction on the new frame.
         """
         self._check_images(frame, "frame", expected_ndim=4)
-        positions = state.positions
-        if self.config.arm_prior:
-            self._check_positions(anchor, frame.shape[0], "anchor (this frame's pusher position)", (2,))
-            positions = torch.cat([positions[:, :-1], anchor[:, None].to(positions)], dim=1)
         slots, lstm_hidden, lstm_cell = state.slots, state.lstm_hidden, state.lstm_cell
         if not state.is_first:
             slots, lstm_hidden, lstm_cell = self.predictor(slots, lstm_hidden, lstm_cell)
-        slots, attention, positions = self.slot_attention(self.encoder(frame), slots, positions)
+        slots, attention, positions = self.slot_attention(self.encoder(frame), slots, state.positions)
         return slots, attention, SAViState(slots, lstm_hidden, lstm_cell, is_first=False, positions=positions)
 
-    def encode(self, video: Tensor, positions: Tensor | None = None, anchors: Tensor | None = None) -> Tensor:
+    def encode(self, video: Tensor, positions: Tensor | None = None) -> Tensor:
         """Video (B, T, 3, H, W) -> slots (B, T, K, D), frame after frame from a fresh state.
 
-        `positions` (B, num_conditioned_slots, 2): a conditioned SAVi's first-frame object positions; `anchors`
-        (B, T, 2): with the arm prior, the pusher's position in every frame.
+        `positions` (B, num_conditioned_slots, 2): a conditioned SAVi's first-frame object positions.
         """
-        slots, _, _ = self._encode_with_attention(video, positions, anchors)
+        slots, _, _ = self._encode_with_attention(video, positions)
         return slots
 
     def decode(self, slots: Tensor) -> tuple[Tensor, Tensor]:
@@ -556,8 +520,7 @@ class SAVi(nn.Module):
             self._check_positions(
                 positions, video.shape[0], "positions", (video.shape[1], config.num_conditioned_slots, 2)
             )
-        first, anchors = (None, None) if positions is None else (positions[:, 0], positions[:, :, -1])
-        slots, attention, tracked = self._encode_with_attention(video, first, anchors)
+        slots, attention, tracked = self._encode_with_attention(video, None if positions is None else positions[:, 0])
         reconstruction, masks = self.decode(slots)
         squared_error = (reconstruction - video).pow(2)
         if config.saturation_loss_weight:
@@ -592,17 +555,13 @@ class SAVi(nn.Module):
             raise ValueError("SAVi.read_locations needs a SAVi trained with SAViConfig.position_loss_weight > 0")
         return self.position_readout(slots[..., : self.config.num_conditioned_slots, :])
 
-    def _encode_with_attention(
-        self, video: Tensor, positions: Tensor | None, anchors: Tensor | None
-    ) -> tuple[Tensor, Tensor, Tensor | None]:
+    def _encode_with_attention(self, video: Tensor, positions: Tensor | None) -> tuple[Tensor, Tensor, Tensor | None]:
         """-> slots (B, T, K, D), attention (B, T, K, N), tracked positions (B, T, P, 2) or None."""
         self._check_images(video, "video", expected_ndim=5)
-        if self.config.arm_prior:
-            self._check_positions(anchors, video.shape[0], "anchors (the pusher's positions)", (video.shape[1], 2))
         state = self.initial_state(video.shape[0], positions)
         all_slots, all_attention, all_tracked = [], [], []
         for t in range(video.shape[1]):
-            slots, attention, state = self.step(video[:, t], state, None if anchors is None else anchors[:, t])
+            slots, attention, state = self.step(video[:, t], state)
             all_slots.append(slots)
             all_attention.append(attention)
             all_tracked.append(state.positions)
@@ -611,13 +570,11 @@ class SAVi(nn.Module):
 
     def _check_positions(self, positions: Tensor | None, batch_size: int, name: str, shape: tuple[int, ...]):
         if positions is None:
-            why = (
-                "its arm prior is anchored on the pusher's position in every frame"
-                if name.startswith("anchor")
-                else f"its first slots are made from the objects' positions (num_conditioned_slots="
-                f"{self.config.num_conditioned_slots})"
+            raise ValueError(
+                f"This SAVi is conditioned (num_conditioned_slots={self.config.num_conditioned_slots}): its first "
+                f"slots are made from the objects' positions, so {name} of shape (B, {', '.join(map(str, shape))}) "
+                f"is required"
             )
-            raise ValueError(f"This SAVi {why}, so {name} of shape (B, {', '.join(map(str, shape))}) is required")
         if tuple(positions.shape) != (batch_size, *shape):
             raise ValueError(
                 f"SAVi expects {name} of shape (B={batch_size}, {', '.join(map(str, shape))}) as (y, x) in [0, 1], "

@@ -144,8 +144,7 @@ def imagine(
 ) -> Rollout:
     frames = torch.from_numpy(episode.frames).permute(0, 3, 1, 2).float() / 255  # (N, 3, H, W)
     positions = conditioning(savi, episode.first_object_locations, device)
-    anchors = torch.from_numpy(episode.object_locations[None, :, -1]).to(device) if savi.config.arm_prior else None
-    slots = savi.encode((frames * 2 - 1)[None].to(device), positions, anchors)[0]
+    slots = savi.encode((frames * 2 - 1)[None].to(device), positions)[0]
     past = slots[start_frame : start_frame + history]
     future = slots[start_frame + history :]
     predicted = world_model.rollout(past[None], encoder.encode([episode.instruction]), steps)[0]

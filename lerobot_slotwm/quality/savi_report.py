@@ -60,7 +60,9 @@ def savi_report(
     scenes = render_episodes(task, blocks, config.savi.image_size, seeds, num_frames)
     per_episode = []
     for episode in tqdm(scenes, total=episodes, desc="savi quality", unit="episode"):
-        reconstruction, masks, read_out, tracked = run_savi(savi, episode.frames, episode.object_locations, device)
+        reconstruction, masks, read_out, tracked = run_savi(
+            savi, episode.frames, episode.first_object_locations, device
+        )
         per_episode.append(score_episode(episode, reconstruction, masks, read_out, tracked))
         if len(per_episode) == 1:
             write_pictures(out_dir, episode, reconstruction, masks, picture_rows)
@@ -90,21 +92,19 @@ def savi_report(
 
 @torch.no_grad()
 def run_savi(
-    savi: SAVi, frames: np.ndarray, object_locations: np.ndarray, device: str
+    savi: SAVi, frames: np.ndarray, first_object_locations: np.ndarray, device: str
 ) -> tuple[Tensor, Tensor, np.ndarray | None, np.ndarray | None]:
     """uint8 frames (T, H, W, 3) -> reconstructions (T, 3, H, W) in [0, 1], slot masks (T, K, H, W), on the CPU, and
     the conditioned slots' locations (T, num_conditioned_slots, 2) by the position read-out (for a SAVi that has one)
     and as tracked (for a SAVi with position tracking), else None.
 
-    A conditioned SAVi starts from `object_locations` (T, num_blocks + 1, 2) of the first frame (and one with the arm
-    prior reads the pusher's, the last, in every frame); an unconditional one ignores them."""
-    state = savi.initial_state(1, conditioning(savi, object_locations[0], device))
+    A conditioned SAVi starts from `first_object_locations` (num_blocks + 1, 2); an unconditional one ignores them."""
+    state = savi.initial_state(1, conditioning(savi, first_object_locations, device))
     has_read_out = bool(savi.config.position_loss_weight)
     reconstructions, masks, read_outs, tracked = [], [], [], []
-    for frame, locations in zip(frames, object_locations, strict=True):
+    for frame in frames:
         image = torch.from_numpy(frame).to(device).permute(2, 0, 1).float() / 255 * 2 - 1
-        anchor = torch.from_numpy(locations[-1:]).to(device) if savi.config.arm_prior else None
-        slots, _, state = savi.step(image[None], state, anchor)
+        slots, _, state = savi.step(image[None], state)
         reconstruction, frame_masks = savi.decode(slots)
         reconstructions.append(((reconstruction[0] + 1) / 2).clamp(0, 1).cpu())
         masks.append(frame_masks[0, :, 0].cpu())

@@ -35,7 +35,7 @@ def main() -> None:
         savi.slot_attention.last_tracking_width = width
         scores = []
         for episode in scenes:
-            _, masks, _, _ = run_savi(savi, episode.frames, episode.object_locations, "cpu")
+            _, masks, _, _ = run_savi(savi, episode.frames, episode.first_object_locations, "cpu")
             slot_labels, true_labels = masks.argmax(dim=1).numpy(), episode.labels
             foreground, arm = true_labels > 0, true_labels == episode.object_names.index("arm") + 1
             arm_to_pusher = np.where(arm, pusher_slot, slot_labels)
