@@ -11,7 +11,10 @@ import argparse
 
 import numpy as np
 
+from lerobot_slotwm.nn.savi import pixel_centres
 from lerobot_slotwm.quality.episodes import DEFAULT_HELD_OUT_SEED, render_episodes
+
+IMAGE_SIZE = 64
 
 
 def main() -> None:
@@ -21,9 +24,9 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=5, help="score every this many frames")
     args = parser.parse_args()
     seeds = list(range(DEFAULT_HELD_OUT_SEED, DEFAULT_HELD_OUT_SEED + args.episodes))
-    episodes = list(render_episodes("block2block", "4", 64, seeds, 100))
-    centres = (np.arange(64) + 0.5) / 64
-    rows, columns = np.meshgrid(centres, centres, indexing="ij")
+    episodes = list(render_episodes("block2block", "4", IMAGE_SIZE, seeds, 100))
+    # The pixels' (y, x) centres in the convention of the objects' locations, as SAVi's tracking prior reads them.
+    rows, columns = pixel_centres(IMAGE_SIZE).numpy().reshape(IMAGE_SIZE, IMAGE_SIZE, 2).transpose(2, 0, 1)
     for width in args.widths:
         near, below, total = 0, 0, 0
         for episode in episodes:
