@@ -44,18 +44,15 @@ demo: $(STAMP)
 reproduce: $(BENCH_STAMP)
 	HF_HUB_OFFLINE=1 OMP_NUM_THREADS=1 $(PY) benchmarks/reproduce_table1.py $(REPRODUCE_FLAGS)
 
-# The CPU recipe (benchmarks/RESULTS_cpu_recipe.md, Sessions 11-12): the whole pipeline from 2,000 demos collected
-# with action noise to the 200-episode evaluation, for the row that succeeds on a CPU (no world model: the current
-# slots + the instruction's queries over them). Measured at seen 0.05: with SAVi's 6,000 steps 54.0 % (recipe8, its
-# stages resumed across two sessions beside other jobs; as one command not timed yet: recipe7's 97 min + 3,000 SAVi
-# steps at its 0.47 s/step make about 2 hours); with RECIPE_SAVI_STEPS=3000, 97 minutes from a fresh clone, 19.5 %.
-# Its table: $(RECIPE_OUT)/RESULTS.md (`make recipe RECIPE_OUT=...` writes elsewhere; rerun to continue).
+# The CPU recipe (benchmarks/RESULTS_cpu_recipe.md, Sessions 11-13): the whole pipeline from 2,000 demos collected
+# with action noise (reproduce_table1.py's defaults) to the 200-episode evaluation, with configs/cpu/, for the row
+# that succeeds on a CPU (no world model: the current slots + the instruction's queries over them). Measured at seen
+# 0.05: with SAVi's 6,000 steps 54.0 % (recipe8, resumed across two sessions); RECIPE_SAVI_STEPS=3000: 97 minutes
+# from a fresh clone, 19.5 % (recipe7). Its table: $(RECIPE_OUT)/RESULTS.md (`make recipe RECIPE_OUT=...` writes
+# elsewhere; rerun to continue).
 RECIPE_OUT ?= outputs/recipe
 RECIPE_SAVI_STEPS ?= 6000
-RECIPE_FLAGS := --out $(RECIPE_OUT) --demos 2000 --action-noise 0.01 --savi-steps $(RECIPE_SAVI_STEPS) \
-	--action-decoder-steps 10000 \
-	--decoder-flag=--policy.action_decoder.instruction_queries=2 --decoder-flag=--policy.action_decoder.slot_identity=true \
-	--decoder-flag=--policy.optimizer_lr=5e-4 --rows no_world_model --columns seen_0.05
+RECIPE_FLAGS := --out $(RECIPE_OUT) --savi-steps $(RECIPE_SAVI_STEPS) --rows no_world_model --columns seen_0.05
 recipe: $(STAMP)
 	HF_HUB_OFFLINE=1 OMP_NUM_THREADS=1 $(PY) benchmarks/reproduce_table1.py $(RECIPE_FLAGS)
 

@@ -8,9 +8,9 @@
      4. `slotwm-data extract-slots`
      5. lerobot-train the world model (configs/cpu/world_model.json), then `slotwm-quality world-model`, then
         `slotwm-data imagine`: its rollout from every frame, stored once for the action decoders
-     6. lerobot-train the action decoder (configs/cpu/action_decoder.json) four times: 10 future steps (ours, the
-        paper's default), 0 future steps + the instruction (ours without the world model), 1 and 5; and ours with the
-        instruction's queries reading slots (not in the paper)
+     6. lerobot-train the action decoder (configs/cpu/action_decoder.json, the recipe's decoder) four times, the
+        rows differing only in the future steps it reads: 10 (ours, the paper's default), 0 + the instruction (ours
+        without the world model), 1 and 5
      7. lerobot-train LeRobot's Diffusion Policy and ACT on the same demos, for the wall time steps 2, 5 and 6-ours
         took together (or --baseline-minutes), turned into steps by a short measured probe of each
      8. `select_action` milliseconds of every policy (benchmarks/select_action_latency.py)
@@ -78,10 +78,6 @@ ACTION_DECODER_FLAGS = {
     "no_world_model": ["--policy.action_decoder.num_future=0", "--policy.action_decoder.use_instruction=true"],
     "future_1": ["--policy.action_decoder.num_future=1"],
     "future_5": ["--policy.action_decoder.num_future=5"],
-    "instruction_queries": [
-        "--policy.action_decoder.num_future=10", "--policy.action_decoder.instruction_queries=2",
-        "--policy.action_decoder.slot_identity=true",
-    ],
 }  # fmt: skip
 
 
@@ -398,10 +394,11 @@ def recorded_run(layout: Layout):
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("outputs/reproduce"), help="folder for everything")
-    parser.add_argument("--demos", type=int, default=200, help="oracle block2block demos to train on")
+    parser.add_argument("--demos", type=int, default=2000, help="oracle block2block demos to train on")
     parser.add_argument(
-        "--action-noise", type=float, default=0.0,
-        help="collect the demos with this much noise on the executed actions (metres; `slotwm-data collect`)",
+        "--action-noise", type=float, default=0.01,
+        help="collect the demos with this much noise on the executed actions (metres; `slotwm-data collect`): "
+        "the recorded actions show how to come back to the path (benchmarks/RESULTS_cpu_recipe.md, Finding 4)",
     )  # fmt: skip
     parser.add_argument("--savi-steps", type=int, default=None, help="default: configs/cpu/savi.json's steps")
     parser.add_argument(

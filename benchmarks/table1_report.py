@@ -27,11 +27,10 @@ ROWS = {
     "no_world_model": "ours w/o world model (0 future steps + instruction)",
     "future_1": "1 future step",
     "future_5": "5 future steps",
-    "instruction_queries": "ours + the instruction's queries over slots (not in the paper)",
     "diffusion": "Diffusion Policy (LeRobot)",
     "act": "ACT (LeRobot)",
 }
-SLOTWM_ROWS = ("ours", "no_world_model", "future_1", "future_5", "instruction_queries")
+SLOTWM_ROWS = ("ours", "no_world_model", "future_1", "future_5")
 BASELINE_ROWS = ("diffusion", "act")
 
 
@@ -355,10 +354,17 @@ def episodes_per_cell(layout: Layout) -> str:
     return f"episodes per cell as each cell's (n=...) says ({counts})"
 
 
+def action_noise_text(action_noise: float) -> str:
+    if not action_noise:
+        return "the oracle's actions executed as they are"
+    return f"the oracle's actions executed with Gaussian noise ({action_noise} m std), recorded without it"
+
+
 def setup_section(layout: Layout, settings: dict) -> list[str]:
     lines = [
-        f"- demos: {settings['demos']} scripted-oracle block2block episodes, 4 blocks, 64x64 "
-        f"(`{layout.demos}`); every policy trains on them (ours through SAVi's slots).",
+        f"- demos: {settings['demos']} scripted-oracle block2block episodes, 4 blocks, 64x64, "
+        f"{action_noise_text(settings.get('action_noise', 0.0))} (`{layout.demos}`); every policy trains on them "
+        "(ours through SAVi's slots).",
         f"- evaluation: {episodes_per_cell(layout)}, seeds {settings['seed']}.. (the same first seed for every "
         f"cell), at most {settings['episode_length']} steps, the env stops at success; "
         f"`--eval.batch_size={settings['eval_batch_size']}`.",
@@ -490,7 +496,6 @@ PLOT_COLOURS = {
     "no_world_model": (148, 103, 189),
     "future_1": (255, 127, 14),
     "future_5": (44, 160, 44),
-    "instruction_queries": (23, 190, 207),
     "diffusion": (31, 119, 180),
     "act": (140, 86, 75),
 }

@@ -93,6 +93,9 @@ def test_three_stages_train_with_lerobot_train_and_the_result_runs_in_lerobot_ev
     assert_imagined_is_the_world_models_rollout(world_model, slots, imagined_root)
     policy = train("action_decoder", imagined_root, tmp_path / "ad", text, f"--policy.init_from={world_model}",
                    "--num_workers=1", *TINY_WORLD_MODEL, *TINY_DECODER)  # fmt: skip
+    # The config's decoder (the recipe's) and the flags on top of it merge field by field.
+    decoder = json.loads((policy / "config.json").read_text())["action_decoder"]
+    assert (decoder["instruction_queries"], decoder["slot_identity"], decoder["num_future"]) == (2, True, 2)
 
     eval_dir = tmp_path / "eval"
     run([

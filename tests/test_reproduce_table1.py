@@ -21,12 +21,12 @@ def decoder_command(commands: list[str], row_title: str) -> str:
 
 
 def test_the_no_world_model_row_alone_skips_imagine_and_trains_on_the_slots(tmp_path):
-    commands = planned_commands(tmp_path, "--rows", "no_world_model", "--action-decoder-steps", "10000")
+    commands = planned_commands(tmp_path, "--rows", "no_world_model", "--action-decoder-steps", "30000")
     assert not [line for line in commands if "imagine" in line]
     decoder = decoder_command(commands, "ours w/o world model")
     assert f"--dataset.root={tmp_path / 'data' / 'slots'} " in decoder
-    # 10,000 steps at the config's save_freq (200) would write 50 checkpoints: at most ~10 per run.
-    assert "--save_freq=1000 " in decoder and "--steps=10000" in decoder
+    # 30,000 steps at the config's save_freq (1,000) would write 30 checkpoints: at most ~10 per run.
+    assert "--save_freq=3000 " in decoder and "--steps=30000" in decoder
 
 
 def test_rows_with_future_steps_read_the_stored_rollouts(tmp_path):
