@@ -3,7 +3,7 @@
 One process, the two thread counts alternating round by round (so the machine's load falls on both alike): one
 lerobot-train iteration (bench_train_step.TrainingIteration) of configs/cpu/'s SAVi at its batch of 8 clips, for the
 first stage's 3-frame clips and the fine-tune's 8-frame clips, on synthetic frames. Prints the median wall and CPU
-seconds per iteration and the 1-thread / 2-thread wall ratio.
+seconds per iteration and each thread count's wall ratio to the first's.
 
     OMP_WAIT_POLICY=PASSIVE python benchmarks/cpu_recipe/session13/threads.py --rounds 10
 """
@@ -52,13 +52,14 @@ def main() -> None:
                     samples[(name, threads)].append(times)
                 print(f"round {round_index}: {name}, {threads} threads: {times['iteration'] / 1000:.3f} s", flush=True)
     print(f"\nbatch {batch_size} clips, {torch.__version__}, OMP_WAIT_POLICY={os.environ['OMP_WAIT_POLICY']}")
-    print("| stage | threads | wall median s/iter | CPU median s/iter | wall, 1 thread / this |")
+    reference = args.threads[0]
+    print(f"| stage | threads | wall median s/iter | CPU median s/iter | wall, {reference} thread(s) / this |")
     print("|---|---|---|---|---|")
     for name in iterations:
         walls = {t: statistics.median(s["iteration"] for s in samples[(name, t)]) / 1000 for t in args.threads}
         for threads in args.threads:
             cpu = statistics.median(s["iteration cpu"] for s in samples[(name, threads)]) / 1000
-            ratio = walls[args.threads[0]] / walls[threads]
+            ratio = walls[reference] / walls[threads]
             print(f"| {name} | {threads} | {walls[threads]:.3f} | {cpu:.3f} | {ratio:.2f}x |")
 
 
