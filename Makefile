@@ -12,6 +12,10 @@ BENCH_STAMP := $(VENV)/.installed-bench
 # Idle OpenMP threads sleep instead of spinning: on 2 cores shared with simulator processes, spinning threads made
 # torch 10-40x slower (benchmarks/RESULTS_speed.md).
 export OMP_WAIT_POLICY := PASSIVE
+# Torch threads of every command of `make reproduce` / `make recipe`: 2 ran lerobot-train's SAVi steps 1.43x and the
+# fine-tune's 1.32x faster than 1 on 2 cores, its data-loader worker beside them (benchmarks/RESULTS_cpu_recipe.md,
+# Session 14).
+TORCH_THREADS ?= 2
 
 .PHONY: install lint test demo reproduce recipe clean
 
@@ -42,7 +46,7 @@ demo: $(STAMP)
 # Issue 5's whole experiment (hours on 2 CPU cores; rerun the same command to continue an interrupted one). Flags:
 # make reproduce REPRODUCE_FLAGS="--episodes 50 --out outputs/reproduce50" (see benchmarks/reproduce_table1.py --help).
 reproduce: $(BENCH_STAMP)
-	HF_HUB_OFFLINE=1 OMP_NUM_THREADS=1 $(PY) benchmarks/reproduce_table1.py $(REPRODUCE_FLAGS)
+	HF_HUB_OFFLINE=1 OMP_NUM_THREADS=$(TORCH_THREADS) $(PY) benchmarks/reproduce_table1.py $(REPRODUCE_FLAGS)
 
 # The CPU recipe (benchmarks/RESULTS_cpu_recipe.md, Sessions 11-13): the whole pipeline from 2,000 demos collected
 # with action noise (reproduce_table1.py's defaults) to the 200-episode evaluation, with configs/cpu/, for the row
@@ -54,7 +58,7 @@ RECIPE_OUT ?= outputs/recipe
 RECIPE_SAVI_STEPS ?= 6000
 RECIPE_FLAGS := --out $(RECIPE_OUT) --savi-steps $(RECIPE_SAVI_STEPS) --rows no_world_model --columns seen_0.05
 recipe: $(STAMP)
-	HF_HUB_OFFLINE=1 OMP_NUM_THREADS=1 $(PY) benchmarks/reproduce_table1.py $(RECIPE_FLAGS)
+	HF_HUB_OFFLINE=1 OMP_NUM_THREADS=$(TORCH_THREADS) $(PY) benchmarks/reproduce_table1.py $(RECIPE_FLAGS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -331,6 +331,7 @@ class Experiment:
                 command = eval_command(
                     self.layout.checkpoint(row), out, args.episodes, args.eval_batch_size,
                     *COLUMNS[column].env_flags(), f"--env.episode_length={args.episode_length}", f"--seed={args.seed}",
+                    async_envs=args.async_envs,
                 )  # fmt: skip
                 self.run(f"eval_{row}_{column}", f"9. eval {row} on {column}", out / "eval_info.json", command)
                 if not self.dry_run:
@@ -414,6 +415,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--probe-steps", type=int, default=10, help="steps of the probe that times DP and ACT")
     parser.add_argument("--episodes", type=int, default=200, help="evaluation episodes per cell (the paper's 200)")
     parser.add_argument("--eval-batch-size", type=int, default=10, help="envs stepped together in lerobot-eval")
+    parser.add_argument(
+        "--async-envs", action=argparse.BooleanOptionalAction, default=True,
+        help="lerobot-eval steps its envs in worker processes (--eval.use_async_envs): the same episodes, 1.45x "
+        "faster stepping on 2 cores once the workers have started (benchmarks/RESULTS_cpu_recipe.md, Session 14)",
+    )  # fmt: skip
     parser.add_argument(
         "--seed", type=int, default=1_000_000,
         help="first evaluation episode's seed, the same for every cell (far above collect's seeds, which start at 0)",

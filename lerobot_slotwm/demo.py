@@ -103,13 +103,16 @@ def imagine_command(world_model: Path, slots: Path, slots_repo_id: str, imagined
     ]  # fmt: skip
 
 
-def eval_command(policy: Path, output: Path, episodes: int, batch_size: int, *env_flags: str) -> list[str]:
-    """lerobot-eval in our simulator at IMAGE_SIZE, synchronous envs (no worker processes on a small machine)."""
+def eval_command(
+    policy: Path, output: Path, episodes: int, batch_size: int, *env_flags: str, async_envs: bool = False
+) -> list[str]:
+    """lerobot-eval in our simulator at IMAGE_SIZE. Synchronous envs by default: starting a worker process per env
+    takes seconds each on 2 cores, which only many episodes pay back (benchmarks/RESULTS_cpu_recipe.md, Session 14)."""
     return [
         str(BIN / "lerobot-eval"), f"--policy.path={policy}", "--env.type=language_table",
         f"--env.observation_height={IMAGE_SIZE}", f"--env.observation_width={IMAGE_SIZE}", *env_flags,
-        f"--eval.n_episodes={episodes}", f"--eval.batch_size={batch_size}", "--eval.use_async_envs=false",
-        f"--output_dir={output}",
+        f"--eval.n_episodes={episodes}", f"--eval.batch_size={batch_size}",
+        f"--eval.use_async_envs={str(async_envs).lower()}", f"--output_dir={output}",
     ]  # fmt: skip
 
 

@@ -42,3 +42,14 @@ def test_a_decoder_flag_that_drops_the_future_steps_also_drops_imagine(tmp_path)
     commands = planned_commands(tmp_path, "--rows", "ours", flag)
     assert not [line for line in commands if "imagine" in line]
     assert f"--dataset.root={tmp_path / 'data' / 'slots'} " in decoder_command(commands, "ours (")
+
+
+def test_evaluations_step_their_envs_in_worker_processes_unless_told_not_to(tmp_path):
+    def eval_commands(*flags: str) -> list[str]:
+        commands = planned_commands(tmp_path, "--rows", "no_world_model", *flags)
+        return [line for line in commands if "lerobot-eval" in line]
+
+    (default,) = eval_commands()
+    assert "--eval.use_async_envs=true " in default
+    (synchronous,) = eval_commands("--no-async-envs")
+    assert "--eval.use_async_envs=false " in synchronous
