@@ -12,10 +12,10 @@ BENCH_STAMP := $(VENV)/.installed-bench
 # Idle OpenMP threads sleep instead of spinning: on 2 cores shared with simulator processes, spinning threads made
 # torch 10-40x slower (benchmarks/RESULTS_speed.md).
 export OMP_WAIT_POLICY := PASSIVE
-# Torch threads of every command of `make reproduce` / `make recipe`: 2 ran lerobot-train's SAVi steps 1.42x and the
-# fine-tune's 1.36x faster than 1 on 2 cores, its data-loader worker beside them (benchmarks/RESULTS_cpu_recipe.md,
-# Session 14). TORCH_THREADS=1 on a machine shared with other jobs.
-TORCH_THREADS ?= 2
+# Torch threads of every command of `make reproduce` / `make recipe`. 2 ran lerobot-train's SAVi steps 1.42x faster
+# than 1 in 100-step runs, but `make recipe` with 2 (recipe10) took about as long as with 1: its SAVi 1.04x faster, its
+# extract-slots slower (benchmarks/RESULTS_cpu_recipe.md, Session 14). So 1 until that is understood.
+TORCH_THREADS ?= 1
 
 .PHONY: install lint test demo reproduce recipe clean
 
