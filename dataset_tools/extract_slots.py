@@ -102,22 +102,27 @@ def extract_slots(
 
 
 def _encode_episodes(savi, episodes: list[list], first_positions, device: str, torch) -> list[np.ndarray]:
-    """Run SAVi over several whole episodes at once, frame by frame; shorter episodes are padded with their last
-    frame (those slots are dropped). `first_positions` (E, n, 2): a conditioned SAVi's first-frame object positions.
-    Returns one (T_e, K, D) float32 array per episode."""
-    lengths = [len(frames) for frames in episodes]
-    padded = torch.stack([torch.stack(frames + [frames[-1]] * (max(lengths) - len(frames))) for frames in episodes])
-    padded = padded.to(device) * 2 - 1  # (E, T, 3, H, W) in [-1, 1]
+    """Run SAVi over several whole episodes at once, frame by frame. Longest first, the batch shrinks as episodes
+    end: no slots of padding frames (a batch's longest episode is often twice its mean). `first_positions`
+    (E, n, 2): a conditioned SAVi's first-frame object positions. Returns one (T_e, K, D) float32 array per episode,
+    in the given order."""
+    order = sorted(range(len(episodes)), key=lambda e: len(episodes[e]), reverse=True)
+    lengths = [len(episodes[e]) for e in order]
+    per_frame = []
     with torch.no_grad():
-        if first_positions is not None:
-            first_positions = first_positions.to(device)
-        state = savi.initial_state(len(episodes), first_positions)
-        per_frame = []
-        for t in range(padded.shape[1]):
-            slots, _, state = savi.step(padded[:, t], state)
-            per_frame.append(slots)
-        slots = torch.stack(per_frame, dim=1).cpu().numpy().astype(np.float32)
-    return [slots[e, :length] for e, length in enumerate(lengths)]
+        positions = None if first_positions is None else first_positions[order].to(device)
+        state = savi.initial_state(len(order), positions)
+        for t in range(lengths[0]):
+            active = sum(length > t for length in lengths)
+            state = state.first(active)
+            frames = torch.stack([episodes[e][t] for e in order[:active]]).to(device) * 2 - 1  # [-1, 1]
+            slots, _, state = savi.step(frames, state)
+            per_frame.append(slots.cpu().numpy().astype(np.float32))
+    encoded = [np.stack([per_frame[t][rank] for t in range(length)]) for rank, length in enumerate(lengths)]
+    by_episode = [None] * len(episodes)
+    for rank, e in enumerate(order):
+        by_episode[e] = encoded[rank]
+    return by_episode
 
 
 def frames_with(samples: list[dict], new_key: str, values: np.ndarray, features: dict) -> list[dict]:

@@ -20,10 +20,12 @@ import json
 import logging
 import os
 import shutil
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from .episode_embedding import episodes_embedded_at_once
 from .features import FPS, ROBOT_TYPE
 
 if TYPE_CHECKING:
@@ -91,6 +93,7 @@ class ResumableDatasetWriter:
         self._datasets: dict[str, LeRobotDataset] = {}
         self._checkpoint_index = 0
         self._episodes_since_checkpoint = 0
+        self._while_writing = ExitStack()
 
     # -- where things live -------------------------------------------------------------------------
 
@@ -124,6 +127,7 @@ class ResumableDatasetWriter:
             self.work.mkdir(parents=True)
             for name in self.outputs:
                 self._datasets[name] = self._create(name)
+        self._while_writing.enter_context(episodes_embedded_at_once())
         return self
 
     def _create(self, name: str) -> "LeRobotDataset":
@@ -246,6 +250,10 @@ class ResumableDatasetWriter:
     # -- closing -----------------------------------------------------------------------------------
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        with self._while_writing:
+            self._close(exc_type)
+
+    def _close(self, exc_type) -> None:
         if exc_type is None:
             self._commit()
             return

@@ -343,3 +343,23 @@ def test_position_tracking_needs_conditioned_slots_and_a_positive_width():
         tiny_config(position_tracking=True)
     with pytest.raises(ValueError, match="tracking_width must be > 0, got 0.0"):
         tiny_config(num_conditioned_slots=1, position_tracking=True, tracking_width=0.0)
+
+
+def test_a_batch_goes_on_without_its_last_videos_and_keeps_the_others_slots():
+    """What extract-slots does when a batch's shorter episodes end: `state.first(n)` drops the batch's last videos
+    (slots, LSTM rows, tracked positions) and the first n go on exactly as in the full batch."""
+    torch.manual_seed(0)
+    model = SAVi(tiny_config(num_conditioned_slots=2, position_tracking=True)).eval()
+    video = moving_squares_video(3, 4, 16)
+    positions = square_positions(video)[:, 0]
+    with torch.no_grad():
+        full = model.encode(video, positions)
+        state = model.initial_state(3, positions)
+        for t in range(2):
+            _, _, state = model.step(video[:, t], state)
+        state = state.first(2)
+        assert state.lstm_hidden.shape[0] == 2 * 3 and state.positions.shape[0] == 2
+        for t in range(2, 4):
+            slots, _, state = model.step(video[:2, t], state)
+            assert torch.allclose(slots, full[:2, t], atol=1e-6)
+    assert not torch.allclose(full[0, 3], full[2, 3], atol=1e-4)  # the videos' slots differ: the check can tell

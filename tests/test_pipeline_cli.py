@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -157,6 +158,26 @@ def test_world_model_stage_on_an_image_dataset_fails_with_a_clear_message(oracle
     )  # fmt: skip
     assert result.returncode != 0
     assert "extract-slots" in result.stderr
+
+
+def test_episodes_encoded_together_get_the_slots_each_gets_alone_in_their_order():
+    import torch
+    from tiny_models import SIZE as TINY_SIZE
+    from tiny_models import tiny_savi
+
+    from dataset_tools.extract_slots import _encode_episodes
+    from lerobot_slotwm.nn.savi import SAVi
+
+    torch.manual_seed(0)
+    savi = SAVi(tiny_savi()).eval()
+    frames = torch.rand(10, 3, TINY_SIZE, TINY_SIZE)
+    episodes = [list(frames[:2]), list(frames[2:7]), list(frames[7:])]  # 2, 5 and 3 frames, not longest first
+    encoded = _encode_episodes(savi, episodes, None, "cpu", torch)
+    with torch.no_grad():
+        alone = [savi.encode(torch.stack(episode)[None] * 2 - 1)[0].numpy() for episode in episodes]
+    assert [e.shape[0] for e in encoded] == [2, 5, 3]
+    for together, by_itself in zip(encoded, alone, strict=True):
+        assert np.allclose(together, by_itself, atol=1e-6)
 
 
 def test_extract_slots_refuses_frames_of_another_size_than_the_savi_and_writes_nothing(oracle_demos, tmp_path):

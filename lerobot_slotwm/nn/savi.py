@@ -196,6 +196,19 @@ class SAViState:
     is_first: bool
     positions: Tensor | None = None
 
+    def first(self, count: int) -> "SAViState":
+        """The state of the batch's first `count` videos: a batch of videos of different lengths, longest first,
+        goes on without those that have ended instead of computing slots of padding frames."""
+        rows = count * self.slots.shape[1]  # the LSTM's rows are video-major: (B*K, hidden)
+
+        def keep(tensor: Tensor | None, n: int) -> Tensor | None:
+            return None if tensor is None else tensor[:n]
+
+        return SAViState(
+            self.slots[:count], keep(self.lstm_hidden, rows), keep(self.lstm_cell, rows), self.is_first,
+            keep(self.positions, count),
+        )  # fmt: skip
+
 
 def pixel_centres(size: int) -> Tensor:
     """(size * size, 2): the (y, x) of each cell's centre of a size x size grid as fractions of its side, the
