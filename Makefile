@@ -16,6 +16,11 @@ export OMP_WAIT_POLICY := PASSIVE
 # than 1 in 100-step runs, but `make recipe` with 2 (recipe10) took about as long as with 1: its SAVi 1.04x faster, its
 # extract-slots slower (benchmarks/RESULTS_cpu_recipe.md, Session 14). So 1 until that is understood.
 TORCH_THREADS ?= 1
+# glibc hands big tensors back to the kernel at every free and page-faults them in again at the next step: kept in the
+# process instead (no mmap for big blocks, no trimming), lerobot-train's SAVi steps ran 1.23x and its fine-tune's 1.25x
+# faster, with 4-5x fewer page faults (benchmarks/RESULTS_cpu_recipe.md, Session 15). A process's memory then stays
+# at its peak until it exits.
+KEEP_FREED_MEMORY := MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=17179869184
 
 .PHONY: install lint test demo reproduce recipe clean
 
@@ -41,12 +46,12 @@ test: lint
 	HF_HUB_OFFLINE=1 $(PY) -m pytest -q tests
 
 demo: $(STAMP)
-	HF_HUB_OFFLINE=1 $(PY) -m lerobot_slotwm.demo
+	HF_HUB_OFFLINE=1 $(KEEP_FREED_MEMORY) $(PY) -m lerobot_slotwm.demo
 
 # Issue 5's whole experiment (hours on 2 CPU cores; rerun the same command to continue an interrupted one). Flags:
 # make reproduce REPRODUCE_FLAGS="--episodes 50 --out outputs/reproduce50" (see benchmarks/reproduce_table1.py --help).
 reproduce: $(BENCH_STAMP)
-	HF_HUB_OFFLINE=1 OMP_NUM_THREADS=$(TORCH_THREADS) $(PY) benchmarks/reproduce_table1.py $(REPRODUCE_FLAGS)
+	HF_HUB_OFFLINE=1 $(KEEP_FREED_MEMORY) OMP_NUM_THREADS=$(TORCH_THREADS) $(PY) benchmarks/reproduce_table1.py $(REPRODUCE_FLAGS)
 
 # The CPU recipe (benchmarks/RESULTS_cpu_recipe.md, Sessions 11-13): the whole pipeline from 2,000 demos collected
 # with action noise (reproduce_table1.py's defaults) to the 200-episode evaluation, with configs/cpu/, for the row
@@ -58,7 +63,7 @@ RECIPE_OUT ?= outputs/recipe
 RECIPE_SAVI_STEPS ?= 6000
 RECIPE_FLAGS := --out $(RECIPE_OUT) --savi-steps $(RECIPE_SAVI_STEPS) --rows no_world_model --columns seen_0.05
 recipe: $(STAMP)
-	HF_HUB_OFFLINE=1 OMP_NUM_THREADS=$(TORCH_THREADS) $(PY) benchmarks/reproduce_table1.py $(RECIPE_FLAGS)
+	HF_HUB_OFFLINE=1 $(KEEP_FREED_MEMORY) OMP_NUM_THREADS=$(TORCH_THREADS) $(PY) benchmarks/reproduce_table1.py $(RECIPE_FLAGS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -346,6 +346,10 @@ class Experiment:
 # --- the machine ------------------------------------------------------------------------------------------------------
 
 
+# glibc's settings that `make recipe` passes (Makefile, KEEP_FREED_MEMORY): they change every stage's speed.
+MALLOC_SETTINGS = ("MALLOC_MMAP_MAX_", "MALLOC_TRIM_THRESHOLD_")
+
+
 def cpu_model() -> str:
     for line in Path("/proc/cpuinfo").read_text().splitlines():
         if line.startswith("model name"):
@@ -365,6 +369,7 @@ def recorded_run(layout: Layout):
         machine.update(nproc=len(os.sched_getaffinity(0)), cpu_model=cpu_model())
         machine.update(omp_num_threads=os.environ.get("OMP_NUM_THREADS", "unset"))
         machine.update(omp_wait_policy=os.environ.get("OMP_WAIT_POLICY", "unset"))
+        machine.update({name: os.environ.get(name, "unset") for name in MALLOC_SETTINGS})
         mine = [
             i
             for i, entry in enumerate(machine["runs"])
