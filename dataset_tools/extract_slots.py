@@ -118,10 +118,9 @@ def _encode_episodes(savi, episodes: list[list], first_positions, device: str, t
             frames = torch.stack([episodes[e][t] for e in order[:active]]).to(device) * 2 - 1  # [-1, 1]
             slots, _, state = savi.step(frames, state)
             per_frame.append(slots.cpu().numpy().astype(np.float32))
-    encoded = [np.stack([per_frame[t][rank] for t in range(length)]) for rank, length in enumerate(lengths)]
     by_episode = [None] * len(episodes)
     for rank, e in enumerate(order):
-        by_episode[e] = encoded[rank]
+        by_episode[e] = np.stack([per_frame[t][rank] for t in range(lengths[rank])])
     return by_episode
 
 
