@@ -56,8 +56,9 @@ reproduce: $(BENCH_STAMP)
 # The CPU recipe (benchmarks/RESULTS_cpu_recipe.md, Sessions 11-13): the whole pipeline from 2,000 demos collected
 # with action noise (reproduce_table1.py's defaults) to the 200-episode evaluation, with configs/cpu/, for the row
 # that succeeds on a CPU (no world model: the current slots + the instruction's queries over them). Measured at seen
-# 0.05 with SAVi's 6,000 steps: 43.5 % in 145 minutes from a fresh clone on a quiet AMD EPYC, .venv included
-# (recipe9), and 54.0 % (recipe8, resumed across two sessions); RECIPE_SAVI_STEPS=3000: 97 minutes, 19.5 % (recipe7).
+# 0.05 with SAVi's 6,000 steps: 43.5 % in 134 minutes from a fresh clone on a quiet AMD EPYC, .venv included
+# (recipe12; recipe9 before Session 15's changes: 145 minutes, the same 43.5 %), and 54.0 % (recipe8, resumed across two
+# sessions); RECIPE_SAVI_STEPS=3000: 97 minutes, 19.5 % (recipe7).
 # Its table: $(RECIPE_OUT)/RESULTS.md (`make recipe RECIPE_OUT=...` writes elsewhere; rerun to continue).
 RECIPE_OUT ?= outputs/recipe
 RECIPE_SAVI_STEPS ?= 6000

@@ -2,7 +2,8 @@
 # Two settings of lerobot-train alternating, two rounds each, on a `make recipe` output's data (1 thread):
 #   malloc:          SAVi 60 steps and its fine-tune 20 steps, glibc's default vs freed memory kept in the process
 #   decoder_workers: the recipe's action decoder (no world model row) 600 steps, 1 vs 2 loader workers
-#   bash benchmarks/cpu_recipe/session15/lerobot_train_ab.sh malloc|decoder_workers outputs/recipe9
+#   later_malloc:    the world model 100 steps and that decoder 600 steps, glibc's default vs freed memory kept
+#   bash benchmarks/cpu_recipe/session15/lerobot_train_ab.sh malloc|decoder_workers|later_malloc outputs/recipe9
 set -euo pipefail
 EXPERIMENT=$1
 RECIPE=$(realpath "$2")
@@ -23,6 +24,10 @@ train() {  # <label> <env assignments...> -- <lerobot-train flags...>
 }
 
 DEMOS=(--dataset.repo_id=local/reproduce_demos --dataset.root="$RECIPE/data/demos")
+SLOTS=(--dataset.repo_id=local/reproduce_slots --dataset.root="$RECIPE/data/slots")
+DECODER=(--config_path="$REPO/configs/cpu/action_decoder.json" "${SLOTS[@]}"
+  --policy.init_from="$RECIPE/train/world_model/checkpoints/last/pretrained_model"
+  --policy.action_decoder.num_future=0 --policy.action_decoder.use_instruction=true)
 for round in 1 2; do
   case $EXPERIMENT in
     malloc)
@@ -35,13 +40,17 @@ for round in 1 2; do
       done ;;
     decoder_workers)
       for workers in 1 2; do
-        train "workers $workers round $round" -- --config_path="$REPO/configs/cpu/action_decoder.json" \
-          --dataset.repo_id=local/reproduce_slots --dataset.root="$RECIPE/data/slots" \
-          --policy.init_from="$RECIPE/train/world_model/checkpoints/last/pretrained_model" \
-          --policy.action_decoder.num_future=0 --policy.action_decoder.use_instruction=true --steps=600 \
-          --log_freq=100 --num_workers="$workers"
+        train "workers $workers round $round" -- "${DECODER[@]}" --steps=600 --log_freq=100 --num_workers="$workers"
       done ;;
-    *) echo "usage: $0 malloc|decoder_workers <make recipe output>" >&2; exit 2 ;;
+    later_malloc)
+      for mode in default kept; do
+        envs=(); [ "$mode" = kept ] && envs=("${KEPT[@]}")
+        train "world_model $mode round $round" "${envs[@]}" -- --config_path="$REPO/configs/cpu/world_model.json" \
+          "${SLOTS[@]}" --policy.init_from="$RECIPE/train/savi_long_clips/checkpoints/last/pretrained_model" \
+          --steps=100 --log_freq=25
+        train "decoder $mode round $round" "${envs[@]}" -- "${DECODER[@]}" --steps=600 --log_freq=100
+      done ;;
+    *) echo "usage: $0 malloc|decoder_workers|later_malloc <make recipe output>" >&2; exit 2 ;;
   esac
 done
 rm -rf "$OUT"
