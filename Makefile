@@ -62,7 +62,11 @@ reproduce: $(BENCH_STAMP)
 # Its table: $(RECIPE_OUT)/RESULTS.md (`make recipe RECIPE_OUT=...` writes elsewhere; rerun to continue).
 RECIPE_OUT ?= outputs/recipe
 RECIPE_SAVI_STEPS ?= 6000
-RECIPE_FLAGS := --out $(RECIPE_OUT) --savi-steps $(RECIPE_SAVI_STEPS) --rows no_world_model --columns seen_0.05
+# SAVi's fine-tune on 8-frame clips (configs/cpu/savi_long_clips.json) took 24 of recipe12's 134 minutes for FG-ARI
+# 0.586 against the 6,000-step SAVi's 0.572 (read-out error 0.0083 against 0.0085): 0 skips it (Session 17).
+RECIPE_FINE_TUNE_STEPS ?= 0
+RECIPE_FLAGS := --out $(RECIPE_OUT) --savi-steps $(RECIPE_SAVI_STEPS) --savi-long-clips-steps $(RECIPE_FINE_TUNE_STEPS) \
+	--rows no_world_model --columns seen_0.05
 recipe: $(STAMP)
 	HF_HUB_OFFLINE=1 $(KEEP_FREED_MEMORY) OMP_NUM_THREADS=$(TORCH_THREADS) $(PY) benchmarks/reproduce_table1.py $(RECIPE_FLAGS)
 

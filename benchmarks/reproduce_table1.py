@@ -3,7 +3,8 @@
      1. `slotwm-data collect`: scripted-oracle block2block demos, 4 blocks, 64x64 (--demos, --action-noise)
      2. lerobot-train SAVi (configs/cpu/savi.json), then fine-tune it on 8-frame clips
         (configs/cpu/savi_long_clips.json: slots trained on short clips lose their objects after them,
-        benchmarks/RESULTS_cpu_recipe.md Finding 8)
+        benchmarks/RESULTS_cpu_recipe.md Finding 8; with position tracking the fine-tune gains little, and
+        --savi-long-clips-steps 0 skips it: `make recipe` does)
      3. `slotwm-quality savi`: FG-ARI and mBO of its slots on held-out episodes
      4. `slotwm-data extract-slots`
      5. lerobot-train the world model (configs/cpu/world_model.json), then `slotwm-quality world-model`, then
@@ -105,10 +106,8 @@ BASELINE_FLAGS = {
 }  # fmt: skip
 # An interrupted baseline run loses at most this fraction of its steps (a DP checkpoint is about 3 GB).
 BASELINE_CHECKPOINTS = 3
-# Our training runs whose wall times, added up, are the baselines' budget.
+# Our training runs whose wall times, added up, are the baselines' budget (the fine-tune where it runs).
 OUR_TRAINING = ("savi", "savi_long_clips", "world_model", "imagine", "ours")
-# The SAVi that every later step uses: the one fine-tuned on longer clips.
-FINAL_SAVI = "savi_long_clips"
 
 
 def now() -> str:
@@ -131,6 +130,9 @@ class Experiment:
 
     def __init__(self, args: argparse.Namespace):
         self.args, self.layout, self.dry_run = args, Layout(args.out), args.dry_run
+        # The SAVi that every later step uses: the one fine-tuned on longer clips, or the first where that is skipped.
+        self.fine_tunes = args.savi_long_clips_steps != 0
+        self.final_savi = "savi_long_clips" if self.fine_tunes else "savi"
 
     # --- running and recording commands -------------------------------------------------------------------------------
 
@@ -182,6 +184,9 @@ class Experiment:
 
     def train_savi(self) -> None:
         self.train_stage("savi", "2. train SAVi", "savi", self.layout.demos, DEMOS_REPO_ID, self.args.savi_steps)
+        if not self.fine_tunes:
+            print("[reproduce] 2. fine-tune SAVi on longer clips: skipped (--savi-long-clips-steps 0)")
+            return
         self.train_stage(
             "savi_long_clips", "2. fine-tune SAVi on longer clips", "savi_long_clips", self.layout.demos,
             DEMOS_REPO_ID, self.args.savi_long_clips_steps, f"--policy.init_from={self.layout.checkpoint('savi')}",
@@ -190,21 +195,21 @@ class Experiment:
     def savi_quality(self) -> None:
         out = self.layout.quality("savi")
         self.run("quality_savi", "3. SAVi quality", out, [
-            str(BIN / "slotwm-quality"), "savi", f"--checkpoint={self.layout.checkpoint(FINAL_SAVI)}", f"--out={out}",
-            f"--episodes={self.args.quality_episodes}", "--device=cpu",
+            str(BIN / "slotwm-quality"), "savi", f"--checkpoint={self.layout.checkpoint(self.final_savi)}",
+            f"--out={out}", f"--episodes={self.args.quality_episodes}", "--device=cpu",
         ])  # fmt: skip
 
     def extract_slots(self) -> None:
         layout = self.layout
         command = extract_slots_command(
-            layout.checkpoint(FINAL_SAVI), layout.demos, DEMOS_REPO_ID, layout.slots, SLOTS_REPO_ID
+            layout.checkpoint(self.final_savi), layout.demos, DEMOS_REPO_ID, layout.slots, SLOTS_REPO_ID
         )
         self.run("extract_slots", "4. extract slots", layout.slots, command)
 
     def train_world_model(self) -> None:
         self.train_stage(
             "world_model", "5. train the world model", "world_model", self.layout.slots, SLOTS_REPO_ID,
-            self.args.world_model_steps, f"--policy.init_from={self.layout.checkpoint(FINAL_SAVI)}",
+            self.args.world_model_steps, f"--policy.init_from={self.layout.checkpoint(self.final_savi)}",
         )  # fmt: skip
         out = self.layout.quality("world_model")
         self.run("quality_world_model", "5. world-model imagination", out, [
@@ -287,7 +292,8 @@ class Experiment:
         if self.args.baseline_minutes is not None:
             return 60 * self.args.baseline_minutes, "--baseline-minutes"
         entries = ledger_entries(self.layout)
-        walls = {run: wall_seconds(entries, run) for run in OUR_TRAINING}
+        runs = [run for run in OUR_TRAINING if run != "savi_long_clips" or self.fine_tunes]
+        walls = {run: wall_seconds(entries, run) for run in runs}
         if any(wall is None for wall in walls.values()):
             if self.dry_run:
                 return math.nan, "our training's wall time"
@@ -408,7 +414,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )  # fmt: skip
     parser.add_argument("--savi-steps", type=int, default=None, help="default: configs/cpu/savi.json's steps")
     parser.add_argument(
-        "--savi-long-clips-steps", type=int, default=None, help="default: configs/cpu/savi_long_clips.json's steps"
+        "--savi-long-clips-steps",
+        type=int,
+        default=None,
+        help="default: configs/cpu/savi_long_clips.json's steps; 0 skips it (later steps use the first SAVi)",
     )
     parser.add_argument("--world-model-steps", type=int, default=None, help="default: the config's steps")
     parser.add_argument("--action-decoder-steps", type=int, default=None, help="default: the config's (each row)")
@@ -455,9 +464,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     for flag in ("demos", "savi_steps", "savi_long_clips_steps", "world_model_steps", "action_decoder_steps",
                  "baseline_batch_size", "episodes", "eval_batch_size", "episode_length", "quality_episodes",
                  "latency_calls"):  # fmt: skip
-        value = getattr(args, flag)
-        if value is not None and value < 1:
-            parser.error(f"--{flag.replace('_', '-')} must be at least 1, got {value}")
+        value, least = getattr(args, flag), 0 if flag == "savi_long_clips_steps" else 1  # 0 skips the fine-tune
+        if value is not None and value < least:
+            parser.error(f"--{flag.replace('_', '-')} must be at least {least}, got {value}")
     if args.probe_steps < 2:
         parser.error(f"--probe-steps must be at least 2 (its first step is left out), got {args.probe_steps}")
     if not args.action_noise >= 0:
