@@ -53,3 +53,27 @@ def test_evaluations_step_their_envs_in_worker_processes_unless_told_not_to(tmp_
     assert "--eval.use_async_envs=true " in default
     (synchronous,) = eval_commands("--no-async-envs")
     assert "--eval.use_async_envs=false " in synchronous
+
+
+def test_no_fine_tune_steps_skip_the_fine_tune_and_every_later_step_takes_the_first_savi(tmp_path):
+    first_savi = tmp_path / "train" / "savi" / "checkpoints" / "last" / "pretrained_model"
+    commands = planned_commands(tmp_path, "--rows", "no_world_model", "--savi-long-clips-steps", "0")
+    assert not [line for line in commands if "savi_long_clips" in line]
+    (extract,) = [line for line in commands if "slotwm-data extract-slots" in line]
+    assert f"--savi={first_savi} " in extract
+    (quality,) = [line for line in commands if "slotwm-quality savi" in line]
+    assert f"--checkpoint={first_savi} " in quality
+    (world_model,) = [line for line in commands if "train the world model" in line]
+    assert f"--policy.init_from={first_savi} " in world_model
+    # By default the fine-tuned SAVi is the one they take.
+    (extract,) = [line for line in planned_commands(tmp_path, "--rows", "no_world_model") if "extract-slots" in line]
+    assert "--savi=" + str(tmp_path / "train" / "savi_long_clips" / "checkpoints" / "last") in extract
+
+
+def test_negative_fine_tune_steps_are_refused_by_name(tmp_path):
+    result = subprocess.run(
+        [sys.executable, str(SCRIPT), f"--out={tmp_path}", "--dry-run", "--savi-long-clips-steps", "-1"],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert result.returncode == 2
+    assert "--savi-long-clips-steps must be at least 0, got -1" in result.stderr
