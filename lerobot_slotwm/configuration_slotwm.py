@@ -109,10 +109,6 @@ class SlotWMConfig(PreTrainedConfig):
         history = list(range(1 - self.world_model.history, 1))
         if self.stage == "world_model":
             return history + list(range(1, self.world_model.rollout + 1))
-        if self.action_decoder.num_future == 0:
-            # No world model runs, so only the frames the decoder reads: LeRobot builds every requested frame of every
-            # observation feature per sample, which the streamed decoder waits on.
-            return list(range(-self.action_decoder.num_past, 1))
         return history
 
     @property

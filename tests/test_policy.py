@@ -5,7 +5,7 @@ import torch
 from lerobot.configs import FeatureType, PolicyFeature
 from tiny_models import HISTORY, ROLLOUT, SIZE, SLOT_DIM, SLOTS, tiny_savi, tiny_slotwm_config
 
-from lerobot_slotwm.configuration_slotwm import ActionDecoderConfig, SlotWMConfig
+from lerobot_slotwm.configuration_slotwm import SlotWMConfig
 from lerobot_slotwm.modeling_slotwm import SlotWMPolicy
 
 INSTRUCTIONS = ["push the red moon to the blue cube", "slide the star next to the pentagon"]
@@ -160,27 +160,6 @@ def test_action_decoder_trains_the_same_on_stored_world_model_rollouts(stage_che
     assert live_losses[-1] < live_losses[0]
     # A live rollout every step; from the stored ones, only the first batch's check.
     assert calls == {"live": 5 * ROLLOUT, "stored": ROLLOUT}
-
-
-def test_a_decoder_without_future_steps_trains_the_same_on_the_current_frame_alone(stage_checkpoints, tiny_t5):
-    """Such a decoder asks LeRobot for the current frame only (`observation_delta_indices`); the past frames it no
-    longer gets must not change what it learns."""
-    root, _, _ = stage_checkpoints
-
-    def decoder():
-        config = make_config("action_decoder", tiny_t5, init_from=root / "world_model")
-        config.action_decoder = ActionDecoderConfig(
-            num_future=0, use_instruction=True, num_layers=1, num_heads=2, ff_dim=16
-        )
-        assert config.observation_delta_indices == [0]
-        torch.manual_seed(5)
-        return SlotWMPolicy(config)
-
-    batch = slots_batch(HISTORY)
-    current_frame = {**batch, "observation.slots": batch["observation.slots"][:, -1:].clone()}
-    history_losses = overfit(decoder(), batch, steps=5)
-    assert overfit(decoder(), current_frame, steps=5) == pytest.approx(history_losses, rel=1e-6)
-    assert history_losses[-1] < history_losses[0]
 
 
 def test_stored_rollouts_of_another_world_model_are_refused(stage_checkpoints, tiny_t5):
@@ -352,17 +331,6 @@ def test_stage_delta_indices():
     assert config.action_delta_indices is None
     config = SlotWMConfig(device="cpu", stage="action_decoder")
     assert config.observation_delta_indices == list(range(-5, 1)) and config.action_delta_indices == [0]
-    # Without future steps no world model runs: only the frames the decoder reads.
-    config = SlotWMConfig(
-        device="cpu", stage="action_decoder", action_decoder=ActionDecoderConfig(num_future=0, use_instruction=True)
-    )
-    assert config.observation_delta_indices == [0]
-    config = SlotWMConfig(
-        device="cpu",
-        stage="action_decoder",
-        action_decoder=ActionDecoderConfig(num_future=0, num_past=2, use_instruction=True),
-    )
-    assert config.observation_delta_indices == [-2, -1, 0]
     with pytest.raises(ValueError, match="savi"):
         SlotWMConfig(device="cpu", stage="everything")
 
