@@ -53,17 +53,17 @@ demo: $(STAMP)
 reproduce: $(BENCH_STAMP)
 	HF_HUB_OFFLINE=1 $(KEEP_FREED_MEMORY) OMP_NUM_THREADS=$(TORCH_THREADS) $(PY) benchmarks/reproduce_table1.py $(REPRODUCE_FLAGS)
 
-# The CPU recipe (benchmarks/RESULTS_cpu_recipe.md, Sessions 11-13): the whole pipeline from 2,000 demos collected
+# The CPU recipe (benchmarks/RESULTS_cpu_recipe.md, Sessions 11-17): the whole pipeline from 2,000 demos collected
 # with action noise (reproduce_table1.py's defaults) to the 200-episode evaluation, with configs/cpu/, for the row
 # that succeeds on a CPU (no world model: the current slots + the instruction's queries over them). Measured at seen
-# 0.05 with SAVi's 6,000 steps: 43.5 % in 134 minutes from a fresh clone on a quiet AMD EPYC, .venv included
-# (recipe12; recipe9 before Session 15's changes: 145 minutes, the same 43.5 %), and 54.0 % (recipe8, resumed across two
-# sessions); RECIPE_SAVI_STEPS=3000: 97 minutes, 19.5 % (recipe7).
+# 0.05 with SAVi's 6,000 steps: without the fine-tune 40.0 %, its stages 102-107 minutes (recipe13; not one timed
+# command); with it 43.5 % in 134 minutes from a fresh clone on a quiet AMD EPYC, .venv included (recipe12), and
+# 54.0 % (recipe8, resumed across two sessions); RECIPE_SAVI_STEPS=3000 with the fine-tune: 97 minutes, 19.5 % (recipe7).
 # Its table: $(RECIPE_OUT)/RESULTS.md (`make recipe RECIPE_OUT=...` writes elsewhere; rerun to continue).
 RECIPE_OUT ?= outputs/recipe
 RECIPE_SAVI_STEPS ?= 6000
 # SAVi's fine-tune on 8-frame clips (configs/cpu/savi_long_clips.json) took 24 of recipe12's 134 minutes for FG-ARI
-# 0.586 against the 6,000-step SAVi's 0.572 (read-out error 0.0083 against 0.0085): 0 skips it (Session 17).
+# 0.586 against the 6,000-step SAVi's 0.572 and 43.5 % against 40.0 % success (1 standard error): 0 skips it.
 RECIPE_FINE_TUNE_STEPS ?= 0
 RECIPE_FLAGS := --out $(RECIPE_OUT) --savi-steps $(RECIPE_SAVI_STEPS) --savi-long-clips-steps $(RECIPE_FINE_TUNE_STEPS) \
 	--rows no_world_model --columns seen_0.05
