@@ -28,14 +28,14 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     seeds = list(range(DEFAULT_HELD_OUT_SEED, DEFAULT_HELD_OUT_SEED + args.episodes))
-    scenes = None
+    scenes_by_size = {}  # rendered once per image size, shared by the checkpoints of that size
     for checkpoint in args.checkpoints:
         config, state = read_stage_checkpoint(checkpoint)
-        savi, num_slots = load_savi_from(config, state, "cpu"), config.savi.num_slots
-        if scenes is None:
-            scenes = list(render_episodes("block2block", "4", config.savi.image_size, seeds, 100))
+        savi, num_slots, size = load_savi_from(config, state, "cpu"), config.savi.num_slots, config.savi.image_size
+        if size not in scenes_by_size:
+            scenes_by_size[size] = list(render_episodes("block2block", "4", size, seeds, 100))
         scores, arm_shares, background_shares = [], [], []
-        for episode in scenes:
+        for episode in scenes_by_size[size]:
             _, masks, _, _ = run_savi(savi, episode.frames, episode.first_object_locations, "cpu")
             slot_labels, true_labels = masks.argmax(dim=1).numpy(), episode.labels
             foreground, arm = true_labels > 0, true_labels == episode.object_names.index("arm") + 1
