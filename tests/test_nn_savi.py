@@ -363,3 +363,30 @@ def test_a_batch_goes_on_without_its_last_videos_and_keeps_the_others_slots():
             slots, _, state = model.step(video[:2, t], state)
             assert torch.allclose(slots, full[:2, t], atol=1e-6)
     assert not torch.allclose(full[0, 3], full[2, 3], atol=1e-4)  # the videos' slots differ: the check can tell
+
+
+def test_static_learned_slots_keep_their_initial_state_in_every_frame_but_still_win_pixels():
+    torch.manual_seed(0)
+    model = SAVi(tiny_config(num_conditioned_slots=2, static_learned_slots=True))
+    video = moving_squares_video(2, 4, 16)
+    positions = square_positions(video)
+    out = model(video, positions)
+    initial = model.initial_state(2, positions[:, 0]).slots
+    for t in range(4):
+        assert torch.equal(out["slots"][:, t, 2], initial[:, 2])  # neither the predictor nor attention moved it
+        assert not torch.allclose(out["slots"][:, t, :2], initial[:, :2], atol=1e-4)
+    assert out["attention"][:, :, 2].sum() > 0.05 * out["attention"].sum()  # it still competes for the pixels
+    out["loss"].backward()
+    assert model.initial_latents.grad.abs().sum() > 0  # the static slot's state is still learned
+    moving = SAVi(tiny_config(num_conditioned_slots=2))
+    moving.load_state_dict(model.state_dict())
+    with torch.no_grad():
+        assert not torch.allclose(moving.encode(video, positions[:, 0])[:, 1:, 2], initial[:, None, 2], atol=1e-4)
+
+
+def test_static_learned_slots_need_conditioned_and_learned_slots():
+    for num_conditioned in (0, 3):
+        with pytest.raises(
+            ValueError, match=f"static_learned_slots needs.*between 1 and num_slots - 1 = 2, got {num_conditioned}"
+        ):
+            tiny_config(num_conditioned_slots=num_conditioned, static_learned_slots=True)

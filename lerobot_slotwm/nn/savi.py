@@ -91,6 +91,12 @@ class SAViConfig:
     # width does not make the slot take the arm, at inference, in a fine-tune or from scratch (FG-ARI fell; Finding
     # 13 in benchmarks/RESULTS_cpu_recipe.md).
     last_slot_tracking_width: float | None = None
+    # Not in the paper, off by default. The learned slots (those not conditioned) keep their initial state in every
+    # frame: neither the predictor nor slot attention changes them, though they still compete for pixels. Under a
+    # fixed camera over a fixed scene (Language-Table's board and floor) such a slot can only draw the same image in
+    # every frame, so whatever moves, the arm above all, must be drawn by the conditioned slots (the arm split between
+    # the pusher's slot and the background slot was FG-ARI's gap: Finding 13 in benchmarks/RESULTS_cpu_recipe.md).
+    static_learned_slots: bool = False
 
     def __post_init__(self):
         for name in ("num_slots", "slot_dim", "image_size", "num_iterations", "predictor_num_layers", "clip_len"):
@@ -137,6 +143,12 @@ class SAViConfig:
         if self.position_tracking and not self.num_conditioned_slots:
             raise ValueError(
                 "SAViConfig.position_tracking needs num_conditioned_slots > 0 (it tracks the conditioned slots)"
+            )
+        if self.static_learned_slots and not 0 < self.num_conditioned_slots < self.num_slots:
+            raise ValueError(
+                f"SAViConfig.static_learned_slots needs conditioned slots and at least one learned slot: "
+                f"num_conditioned_slots must be between 1 and num_slots - 1 = {self.num_slots - 1}, "
+                f"got {self.num_conditioned_slots}"
             )
         if self.tracking_width <= 0:
             raise ValueError(f"SAViConfig.tracking_width must be > 0, got {self.tracking_width}")
@@ -280,7 +292,8 @@ class SlotAttention(nn.Module):
 
     With `tracking_grid_size`, the first slots may come with positions (y, x): their logits get a Gaussian
     log-prior of width `tracking_width` around them (the last of them `last_tracking_width`, if given), and each
-    position moves to its slot's attention centroid after every iteration.
+    position moves to its slot's attention centroid after every iteration. The last `num_static` slots take part
+    in the competition but are never updated.
     """
 
     def __init__(
@@ -293,9 +306,11 @@ class SlotAttention(nn.Module):
         tracking_grid_size: int | None = None,
         tracking_width: float = 0.08,
         last_tracking_width: float | None = None,
+        num_static: int = 0,
     ):
         super().__init__()
         self.num_iterations = num_iterations
+        self.num_static = num_static
         self.epsilon = epsilon
         self.tracking_width, self.last_tracking_width = tracking_width, last_tracking_width
         if tracking_grid_size is not None:
@@ -339,6 +354,10 @@ class SlotAttention(nn.Module):
             slots = self.gru(updates.reshape(-1, slot_dim), previous.reshape(-1, slot_dim))
             slots = slots.reshape(batch_size, num_slots, slot_dim)
             slots = slots + self.mlp(slots)
+            if self.num_static:
+                slots = torch.cat(
+                    [slots[:, : num_slots - self.num_static], previous[:, num_slots - self.num_static :]], 1
+                )
         return slots, attention, positions
 
     def _log_prior(self, positions: Tensor) -> Tensor:
@@ -465,6 +484,7 @@ class SAVi(nn.Module):
             tracking_grid_size=config.feature_grid_size if config.position_tracking else None,
             tracking_width=config.tracking_width,
             last_tracking_width=config.last_slot_tracking_width,
+            num_static=num_learned if config.static_learned_slots else 0,
         )
         self.predictor = SlotPredictor(config)
         self.decoder = SpatialBroadcastDecoder(config)
@@ -495,7 +515,11 @@ class SAVi(nn.Module):
         self._check_images(frame, "frame", expected_ndim=4)
         slots, lstm_hidden, lstm_cell = state.slots, state.lstm_hidden, state.lstm_cell
         if not state.is_first:
-            slots, lstm_hidden, lstm_cell = self.predictor(slots, lstm_hidden, lstm_cell)
+            predicted, lstm_hidden, lstm_cell = self.predictor(slots, lstm_hidden, lstm_cell)
+            if self.config.static_learned_slots:
+                predicted = torch.cat([predicted[:, : self.config.num_conditioned_slots],
+                                       slots[:, self.config.num_conditioned_slots :]], dim=1)  # fmt: skip
+            slots = predicted
         slots, attention, positions = self.slot_attention(self.encoder(frame), slots, state.positions)
         return slots, attention, SAViState(slots, lstm_hidden, lstm_cell, is_first=False, positions=positions)
 
