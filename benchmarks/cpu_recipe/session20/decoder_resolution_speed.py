@@ -1,0 +1,56 @@
+"""What drawing the slots at the full 64 x 64 costs: seconds per SAVi training step (forward, backward, Adam) of
+configs/cpu/savi.json's SAVi with its 32-px decoder and with a 64-px one, batch 8 of 3-frame clips, one thread,
+interleaved rounds so that a shared machine's load falls on both alike (random frames: the cost does not depend on
+them).
+
+    python benchmarks/cpu_recipe/session20/decoder_resolution_speed.py --rounds 5
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import torch
+
+from lerobot_slotwm.nn.savi import SAVi, SAViConfig
+
+CONFIG = Path(__file__).resolve().parents[3] / "configs" / "cpu" / "savi.json"
+VARIANTS = {
+    "32-px decoder (the recipe's)": {},
+    "64-px decoder, broadcast 8": {"decoder_resolution": 64},
+    "64-px decoder, broadcast 16": {"decoder_resolution": 64, "decoder_broadcast_size": 16},
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rounds", type=int, default=5)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    sizes = json.loads(CONFIG.read_text())["policy"]["savi"]
+    sizes["encoder_strides"] = tuple(sizes["encoder_strides"])
+    models = {}
+    for name, overrides in VARIANTS.items():
+        model = SAVi(SAViConfig(**{**sizes, **overrides}))
+        models[name] = model, torch.optim.Adam(model.parameters(), lr=1e-3)
+    config = next(iter(models.values()))[0].config
+    video = torch.rand(8, config.clip_len, 3, config.image_size, config.image_size) * 2 - 1
+    positions = torch.rand(8, config.clip_len, config.num_conditioned_slots, 2)
+    seconds = {name: [] for name in models}
+    for round_index in range(args.rounds + 1):  # round 0 warms up
+        for name, (model, optimizer) in models.items():
+            start = time.perf_counter()
+            model(video, positions)["loss"].backward()
+            optimizer.step()
+            optimizer.zero_grad()
+            if round_index:
+                seconds[name].append(time.perf_counter() - start)
+    reference = sum(next(iter(seconds.values()))) / args.rounds
+    for name, times in seconds.items():
+        mean = sum(times) / args.rounds
+        print(f"{name}: {mean:.3f} s/step, {mean / reference:.2f}x the recipe's")
+
+
+if __name__ == "__main__":
+    main()
