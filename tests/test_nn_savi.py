@@ -150,6 +150,28 @@ def test_a_lower_resolution_decoder_draws_fewer_pixels_and_upsamples_to_the_imag
     assert torch.allclose(masks.sum(dim=-4), torch.ones(2, 1, 16, 16))
 
 
+def test_learned_upsampling_draws_at_the_image_size_and_a_one_pixel_line_sharper_than_bilinear():
+    """Finding 15: a bilinearly upsampled half-size decoder cannot draw a 1-pixel outline; a learned last layer can."""
+    target = torch.full((1, 3, 16, 16), -1.0)
+    target[..., 7] = 1.0  # a one-pixel-wide vertical line
+    errors = {}
+    for learned in (False, True):
+        torch.manual_seed(0)
+        model = SAVi(tiny_config(decoder_resolution=8, decoder_learned_upsampling=learned))
+        slot = torch.randn(1, 16)
+        assert model.decoder(slot).shape == (1, 4, 16, 16)
+        optimizer = torch.optim.Adam(model.decoder.parameters(), lr=1e-2)
+        for _ in range(300):
+            error = (model.decoder(slot)[:, :3] - target).pow(2).mean()
+            optimizer.zero_grad()
+            error.backward()
+            optimizer.step()
+        errors[learned] = error.item()
+    assert errors[True] < 0.25 * errors[False], errors
+    with pytest.raises(ValueError, match="decoder_learned_upsampling needs decoder_resolution = image_size / 2 = 8"):
+        tiny_config(decoder_learned_upsampling=True)
+
+
 def test_wrong_image_size_is_a_clear_error():
     model = SAVi(tiny_config())
     with pytest.raises(ValueError, match="SAVi was built for 16x16 images, got 24x24"):

@@ -67,6 +67,12 @@ class SAViConfig:
     # logits, before the softmax over slots) to image_size: the cheaper decoder option. Decoding 64 px frames at 32
     # trained 2.7x more frames/s on a CPU (benchmarks/RESULTS_cpu_recipe.md).
     decoder_resolution: int | None = None
+    # Not in the paper, off by default. With a decoder_resolution of half the image size: its last layer, instead of
+    # the 1x1 conv followed by the bilinear upsampling, is a stride-2 transposed conv straight to the 4 output
+    # channels at image_size, so that the masks can follow outlines finer than a decoder pixel (the arm, 2-3 pixels
+    # wide at 64 x 64, lost half its pixels to the background slot at its outline: Finding 15). Measured 1.10x the
+    # bilinear decoder's training step, against 3.3x for decoder_resolution = image_size.
+    decoder_learned_upsampling: bool = False
     # Frames per training clip (the predictor's LSTM state is reset at each clip start).
     clip_len: int = 6
     # SAVi's conditional variant: the first this many slots of a video are made from the objects' (y, x) image
@@ -123,6 +129,11 @@ class SAViConfig:
             raise ValueError(
                 f"SAViConfig.decoder_resolution must be between 1 and image_size={self.image_size}, "
                 f"got {self.decoder_resolution}"
+            )
+        if self.decoder_learned_upsampling and 2 * self.resolved_decoder_resolution != self.image_size:
+            raise ValueError(
+                f"SAViConfig.decoder_learned_upsampling needs decoder_resolution = image_size / 2 = "
+                f"{self.image_size // 2} (its last layer doubles the decoder's grid), got {self.decoder_resolution}"
             )
         ratio = self.resolved_decoder_resolution / self.resolved_broadcast_size
         if ratio < 1 or ratio != 2 ** round(math.log2(ratio)):
@@ -409,7 +420,8 @@ class SpatialBroadcastDecoder(nn.Module):
     The slot is copied to every cell of a small grid, a position embedding tells the cells apart,
     and stride-2 transposed convs double the grid until it is `decoder_resolution`; one stride-1
     layer and a 1x1 conv to 4 channels follow (SlotFormer's layout), then a bilinear upsampling to
-    the image size if the decoder draws smaller.
+    the image size if the decoder draws smaller (or, with `decoder_learned_upsampling`, a stride-2
+    transposed conv to 4 channels instead of both).
     """
 
     def __init__(self, config: SAViConfig):
@@ -432,8 +444,13 @@ class SpatialBroadcastDecoder(nn.Module):
         layers += [
             nn.ConvTranspose2d(in_channels, config.decoder_channels, kernel, stride=1, padding=padding),
             nn.ReLU(),
-            nn.Conv2d(config.decoder_channels, 4, kernel_size=1),
         ]
+        if config.decoder_learned_upsampling:
+            layers.append(
+                nn.ConvTranspose2d(config.decoder_channels, 4, kernel, stride=2, padding=padding, output_padding=1)
+            )
+        else:
+            layers.append(nn.Conv2d(config.decoder_channels, 4, kernel_size=1))
         self.convs = nn.Sequential(*layers)
 
     def forward(self, slots: Tensor) -> Tensor:

@@ -1,5 +1,6 @@
 """What drawing the slots at the full 64 x 64 costs: seconds per SAVi training step (forward, backward, Adam) of
-configs/cpu/savi.json's SAVi with its 32-px decoder and with a 64-px one, batch 8 of 3-frame clips, one thread,
+configs/cpu/savi.json's SAVi with its 32-px decoder (bilinearly upsampled, or with `decoder_learned_upsampling`) and
+with a 64-px one, batch 8 of 3-frame clips, one thread,
 interleaved rounds so that a shared machine's load falls on both alike (random frames: the cost does not depend on
 them).
 
@@ -18,6 +19,7 @@ from lerobot_slotwm.nn.savi import SAVi, SAViConfig
 CONFIG = Path(__file__).resolve().parents[3] / "configs" / "cpu" / "savi.json"
 VARIANTS = {
     "32-px decoder (the recipe's)": {},
+    "32-px decoder + learned upsampling": {"decoder_learned_upsampling": True},
     "64-px decoder, broadcast 8": {"decoder_resolution": 64},
     "64-px decoder, broadcast 16": {"decoder_resolution": 64, "decoder_broadcast_size": 16},
 }
