@@ -297,6 +297,11 @@ class SAViEncoder(nn.Module):
         return self.mlp(self.norm(features))
 
 
+def keep_last_slots(updated: Tensor, previous: Tensor, count: int) -> Tensor:
+    """(B, K, D) slots: `updated`'s with its last `count` (count >= 1) put back to `previous`'s (static slots)."""
+    return torch.cat([updated[:, :-count], previous[:, -count:]], dim=1)
+
+
 class SlotAttention(nn.Module):
     """Slots compete for pixels: the softmax runs over the slot axis, so each pixel is shared out
     among the slots, and each slot is then updated with the mean of the pixels it won.
@@ -366,9 +371,7 @@ class SlotAttention(nn.Module):
             slots = slots.reshape(batch_size, num_slots, slot_dim)
             slots = slots + self.mlp(slots)
             if self.num_static:
-                slots = torch.cat(
-                    [slots[:, : num_slots - self.num_static], previous[:, num_slots - self.num_static :]], 1
-                )
+                slots = keep_last_slots(slots, previous, self.num_static)
         return slots, attention, positions
 
     def _log_prior(self, positions: Tensor) -> Tensor:
@@ -533,9 +536,8 @@ class SAVi(nn.Module):
         slots, lstm_hidden, lstm_cell = state.slots, state.lstm_hidden, state.lstm_cell
         if not state.is_first:
             predicted, lstm_hidden, lstm_cell = self.predictor(slots, lstm_hidden, lstm_cell)
-            if self.config.static_learned_slots:
-                predicted = torch.cat([predicted[:, : self.config.num_conditioned_slots],
-                                       slots[:, self.config.num_conditioned_slots :]], dim=1)  # fmt: skip
+            if self.slot_attention.num_static:
+                predicted = keep_last_slots(predicted, slots, self.slot_attention.num_static)
             slots = predicted
         slots, attention, positions = self.slot_attention(self.encoder(frame), slots, state.positions)
         return slots, attention, SAViState(slots, lstm_hidden, lstm_cell, is_first=False, positions=positions)
