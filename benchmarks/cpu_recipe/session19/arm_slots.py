@@ -21,22 +21,40 @@ def shares(slot_labels: np.ndarray, where: np.ndarray, num_slots: int) -> np.nda
     return np.bincount(slot_labels[where], minlength=num_slots) / max(1, where.sum())
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def parse_checkpoints_and_episodes(description: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoints", nargs="+", required=True)
     parser.add_argument("--episodes", type=int, default=5)
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+def savi_masks_on_held_out_episodes(checkpoints: list[str], episodes: int):
+    """For each SAVi checkpoint: (checkpoint, its config, [(episode, slot masks (T, K, H, W))]) on the held-out
+    block2block episodes, rendered once per image size and shared by the checkpoints of that size."""
     torch.set_num_threads(1)
-    seeds = list(range(DEFAULT_HELD_OUT_SEED, DEFAULT_HELD_OUT_SEED + args.episodes))
-    scenes_by_size = {}  # rendered once per image size, shared by the checkpoints of that size
-    for checkpoint in args.checkpoints:
+    seeds = list(range(DEFAULT_HELD_OUT_SEED, DEFAULT_HELD_OUT_SEED + episodes))
+    scenes_by_size = {}
+    for checkpoint in checkpoints:
         config, state = read_stage_checkpoint(checkpoint)
-        savi, num_slots, size = load_savi_from(config, state, "cpu"), config.savi.num_slots, config.savi.image_size
+        savi, size = load_savi_from(config, state, "cpu"), config.savi.image_size
         if size not in scenes_by_size:
             scenes_by_size[size] = list(render_episodes("block2block", "4", size, seeds, 100))
+        yield (
+            checkpoint,
+            config,
+            [
+                (episode, run_savi(savi, episode.frames, episode.first_object_locations, "cpu")[1])
+                for episode in scenes_by_size[size]
+            ],
+        )
+
+
+def main() -> None:
+    args = parse_checkpoints_and_episodes(__doc__)
+    for checkpoint, config, episodes in savi_masks_on_held_out_episodes(args.checkpoints, args.episodes):
+        num_slots = config.savi.num_slots
         scores, arm_shares, background_shares = [], [], []
-        for episode in scenes_by_size[size]:
-            _, masks, _, _ = run_savi(savi, episode.frames, episode.first_object_locations, "cpu")
+        for episode, masks in episodes:
             slot_labels, true_labels = masks.argmax(dim=1).numpy(), episode.labels
             foreground, arm = true_labels > 0, true_labels == episode.object_names.index("arm") + 1
             scores.append(

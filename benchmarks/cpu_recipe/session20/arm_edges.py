@@ -9,33 +9,26 @@ instead (an upper bound on what sharper masks of the arm's outline would buy).
     python benchmarks/cpu_recipe/session20/arm_edges.py --checkpoints <savi ckpt> [<savi ckpt> ...] --episodes 5
 """
 
-import argparse
+# ruff: noqa: E402 (session19's helpers are importable once its folder is on the path)
+import sys
+from pathlib import Path
 
 import numpy as np
-import torch
 from scipy.ndimage import binary_erosion
 
-from lerobot_slotwm.quality.checkpoints import load_savi_from, read_stage_checkpoint
-from lerobot_slotwm.quality.episodes import DEFAULT_HELD_OUT_SEED, render_episodes
 from lerobot_slotwm.quality.metrics import fg_ari
-from lerobot_slotwm.quality.savi_report import run_savi
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "session19"))
+from arm_slots import parse_checkpoints_and_episodes, savi_masks_on_held_out_episodes
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoints", nargs="+", required=True)
-    parser.add_argument("--episodes", type=int, default=5)
-    args = parser.parse_args()
-    torch.set_num_threads(1)
-    seeds = list(range(DEFAULT_HELD_OUT_SEED, DEFAULT_HELD_OUT_SEED + args.episodes))
-    for checkpoint in args.checkpoints:
-        config, state = read_stage_checkpoint(checkpoint)
-        savi, size = load_savi_from(config, state, "cpu"), config.savi.image_size
+    args = parse_checkpoints_and_episodes(__doc__)
+    for checkpoint, config, episodes in savi_masks_on_held_out_episodes(args.checkpoints, args.episodes):
         arm_pixels = edge_pixels = edge_won = interior_won = 0
         scores, scores_sharp = [], []
         pusher = config.savi.num_conditioned_slots - 1
-        for episode in render_episodes("block2block", "4", size, seeds, 100):
-            _, masks, _, _ = run_savi(savi, episode.frames, episode.first_object_locations, "cpu")
+        for episode, masks in episodes:
             slot_labels = masks.argmax(dim=1).numpy()
             arms = episode.labels == episode.object_names.index("arm") + 1
             edges = arms & ~binary_erosion(arms, structure=np.ones((1, 3, 3), bool))  # each frame's own outline

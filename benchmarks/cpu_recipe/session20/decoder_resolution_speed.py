@@ -1,8 +1,7 @@
 """What drawing the slots at the full 64 x 64 costs: seconds per SAVi training step (forward, backward, Adam) of
 configs/cpu/savi.json's SAVi with its 32-px decoder (bilinearly upsampled, or with `decoder_learned_upsampling`) and
-with a 64-px one, batch 8 of 3-frame clips, one thread,
-interleaved rounds so that a shared machine's load falls on both alike (random frames: the cost does not depend on
-them).
+with a 64-px one, batch 8 of 3-frame clips, one thread, interleaved rounds so that a shared machine's load falls on
+all alike (random frames: the cost does not depend on them).
 
     python benchmarks/cpu_recipe/session20/decoder_resolution_speed.py --rounds 5
 """
