@@ -21,6 +21,9 @@ VARIANTS = {
     "32-px decoder + learned upsampling": {"decoder_learned_upsampling": True},
     "64-px decoder, broadcast 8": {"decoder_resolution": 64},
     "64-px decoder, broadcast 16": {"decoder_resolution": 64, "decoder_broadcast_size": 16},
+    # Session 21: half the channels make each layer 4x cheaper, so the 64-px decoder has the 32-px one's FLOPs.
+    "64-px decoder, 16 channels": {"decoder_resolution": 64, "decoder_channels": 16},
+    "64-px decoder, 24 channels": {"decoder_resolution": 64, "decoder_channels": 24},
 }
 
 
