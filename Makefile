@@ -56,8 +56,9 @@ reproduce: $(BENCH_STAMP)
 # The CPU recipe (benchmarks/RESULTS_cpu_recipe.md, Sessions 11-18): the whole pipeline from 2,000 demos collected
 # with action noise (reproduce_table1.py's defaults) to the 200-episode evaluation, with configs/cpu/, for the row
 # that succeeds on a CPU (no world model: the current slots + the instruction's queries over them). Measured at seen
-# 0.05 with SAVi's 6,000 steps: without the fine-tune 40.0 % in 101 minutes from a fresh clone on an AMD EPYC, .venv
-# included (recipe14); with it 43.5 % in 134 minutes (recipe12), and
+# 0.05 with SAVi's 6,000 steps: with today's configs/cpu/ (static background slot) 48.5 % in 119 minutes from a fresh
+# clone on an AMD EPYC, .venv included, another job beside it (recipe17); before the static slot 40.0 % in 101
+# minutes (recipe14); with SAVi's fine-tune 43.5 % in 134 minutes (recipe12), and
 # 54.0 % (recipe8, resumed across two sessions); RECIPE_SAVI_STEPS=3000 with the fine-tune: 97 minutes, 19.5 % (recipe7).
 # Its table: $(RECIPE_OUT)/RESULTS.md (`make recipe RECIPE_OUT=...` writes elsewhere; rerun to continue).
 RECIPE_OUT ?= outputs/recipe

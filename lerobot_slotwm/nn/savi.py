@@ -69,9 +69,10 @@ class SAViConfig:
     decoder_resolution: int | None = None
     # Not in the paper, off by default. With a decoder_resolution of half the image size: its last layer, instead of
     # the 1x1 conv followed by the bilinear upsampling, is a stride-2 transposed conv straight to the 4 output
-    # channels at image_size, so that the masks can follow outlines finer than a decoder pixel (the arm, 2-3 pixels
-    # wide at 64 x 64, lost half its pixels to the background slot at its outline: Finding 15). Measured 1.10x the
-    # bilinear decoder's training step, against 3.3x for decoder_resolution = image_size.
+    # channels at image_size, so that the masks can follow outlines finer than a decoder pixel (the arm is 2-3 pixels
+    # wide at 64 x 64). Measured 1.10x the bilinear decoder's training step, against 3.3x for decoder_resolution =
+    # image_size. The arm pixels the background slot wins turned out to lie mostly in the frame's top rows, not on a
+    # 1-pixel outline (Finding 16), where a 64-px decoder took no more of them.
     decoder_learned_upsampling: bool = False
     # Frames per training clip (the predictor's LSTM state is reset at each clip start).
     clip_len: int = 6
