@@ -21,11 +21,16 @@ def shares(slot_labels: np.ndarray, where: np.ndarray, num_slots: int) -> np.nda
     return np.bincount(slot_labels[where], minlength=num_slots) / max(1, where.sum())
 
 
-def parse_checkpoints_and_episodes(description: str) -> argparse.Namespace:
+def checkpoints_and_episodes_parser(description: str) -> argparse.ArgumentParser:
+    """The arguments every arm script takes; a script with more adds them to this parser."""
     parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoints", nargs="+", required=True)
     parser.add_argument("--episodes", type=int, default=5)
-    return parser.parse_args()
+    return parser
+
+
+def parse_checkpoints_and_episodes(description: str) -> argparse.Namespace:
+    return checkpoints_and_episodes_parser(description).parse_args()
 
 
 def savi_masks_on_held_out_episodes(checkpoints: list[str], episodes: int):

@@ -13,7 +13,6 @@ pixels off the arm.
 """
 
 # ruff: noqa: E402 (session19's helpers are importable once its folder is on the path)
-import argparse
 import sys
 from pathlib import Path
 
@@ -23,15 +22,13 @@ from PIL import Image
 from lerobot_slotwm.quality.metrics import fg_ari
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "session19"))
-from arm_slots import savi_masks_on_held_out_episodes
+from arm_slots import checkpoints_and_episodes_parser, savi_masks_on_held_out_episodes
 
 PICTURE_FRAMES = (10, 40, 70)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoints", nargs="+", required=True)
-    parser.add_argument("--episodes", type=int, default=5)
+    parser = checkpoints_and_episodes_parser(__doc__)
     parser.add_argument("--top-rows", type=int, default=5)
     parser.add_argument("--picture", type=Path)
     args = parser.parse_args()
@@ -41,7 +38,7 @@ def main() -> None:
         pusher, background = config.savi.num_conditioned_slots - 1, config.savi.num_slots - 1
         arm_pixels = arm_top = lost = lost_top = 0
         scores, scores_with_top = [], []
-        for episode, masks in episodes:
+        for episode_index, (episode, masks) in enumerate(episodes):
             slot_labels = masks.argmax(dim=1).numpy()
             arms = episode.labels == episode.object_names.index("arm") + 1
             top = np.zeros_like(arms)
@@ -52,6 +49,8 @@ def main() -> None:
             foreground = episode.labels > 0
             scores.append(fg_ari(episode.labels, slot_labels, foreground))
             scores_with_top.append(fg_ari(episode.labels, np.where(won & top, pusher, slot_labels), foreground))
+            if args.picture and index == 0 and episode_index == 0:
+                save_picture(args.picture, episode.frames, arms, slot_labels, pusher, background)
         print(checkpoint)
         print(
             f"  the background slot wins {lost / arm_pixels:.0%} of the arm's pixels, {lost_top / max(1, lost):.0%} "
@@ -63,20 +62,16 @@ def main() -> None:
             f"  FG-ARI {np.mean(scores):.3f}; "
             f"with those top-row pixels in the pusher's slot {np.mean(scores_with_top):.3f}"
         )
-        if args.picture and index == 0:
-            save_picture(args.picture, *episodes[0], pusher, background)
 
 
-def save_picture(path: Path, episode, masks, pusher: int, background: int) -> None:
-    slot_labels = masks.argmax(dim=1).numpy()
-    arms = episode.labels == episode.object_names.index("arm") + 1
+def save_picture(path: Path, frames, arms, slot_labels, pusher: int, background: int) -> None:
     rows = []
     for t in PICTURE_FRAMES:
-        wins = np.zeros_like(episode.frames[t])
+        wins = np.zeros_like(frames[t])
         wins[..., 0] = 255 * (arms[t] & (slot_labels[t] == background))
         wins[..., 1] = 255 * (arms[t] & (slot_labels[t] == pusher))
         wins[..., 2] = 255 * (~arms[t] & (slot_labels[t] == pusher))
-        rows.append(np.concatenate([episode.frames[t], wins], axis=1))
+        rows.append(np.concatenate([frames[t], wins], axis=1))
     image = np.concatenate(rows, axis=0)
     Image.fromarray(image).resize((4 * image.shape[1], 4 * image.shape[0]), Image.NEAREST).save(path)
     print(f"picture: {path}")
