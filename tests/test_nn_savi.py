@@ -172,6 +172,29 @@ def test_learned_upsampling_draws_at_the_image_size_and_a_one_pixel_line_sharper
         tiny_config(decoder_learned_upsampling=True)
 
 
+def test_a_decoder_margin_moves_the_border_out_of_the_frame_and_leaves_the_interior_as_it_was():
+    """The margin's cells carry the position embedding on past the frame; the frame is cropped out of the larger
+    grid, so pixels beyond the convs' reach of the border draw what the plain decoder draws, the edge rows do not."""
+    torch.manual_seed(0)
+    sizes = dict(decoder_kernel_size=3, decoder_broadcast_size=4)
+    plain = SAVi(tiny_config(**sizes)).decoder
+    for margin, grid_size in ((0.5, 5), (1.0, 6)):
+        padded = SAVi(tiny_config(**sizes, decoder_margin=margin)).decoder
+        padded.load_state_dict(plain.state_dict())
+        assert padded.grid_size == grid_size and padded.crop == round(margin * 4)
+        slots = torch.randn(2, 16)
+        drawn, drawn_plain = padded(slots), plain(slots)
+        assert drawn.shape == drawn_plain.shape == (2, 4, 16, 16)
+        if margin == 1.0:  # whole cells: the frame's cells sit where the plain decoder's do
+            assert torch.allclose(padded.position.grid[1:-1, 1:-1], plain.position.grid, atol=1e-6)
+            assert torch.allclose(drawn[..., 6:10, 6:10], drawn_plain[..., 6:10, 6:10], atol=1e-5)
+        assert not torch.allclose(drawn[..., 0, :], drawn_plain[..., 0, :], atol=1e-3)
+    with pytest.raises(ValueError, match=r"decoder_margin must be >= 0, a multiple of 0.5 .* got 0.25"):
+        tiny_config(decoder_margin=0.25)
+    with pytest.raises(ValueError, match=r"decoder_margin .* \(decoder_resolution / decoder_broadcast_size = 1 per "):
+        tiny_config(decoder_margin=0.5, decoder_broadcast_size=16)
+
+
 def test_wrong_image_size_is_a_clear_error():
     model = SAVi(tiny_config())
     with pytest.raises(ValueError, match="SAVi was built for 16x16 images, got 24x24"):

@@ -74,6 +74,11 @@ class SAViConfig:
     # image_size. The arm pixels the background slot wins turned out to lie mostly in the frame's top rows, not on a
     # 1-pixel outline (Finding 16), where a 64-px decoder took no more of them.
     decoder_learned_upsampling: bool = False
+    # Not in the paper, 0 by default. Broadcast cells added beyond each side of the frame (a multiple of 0.5): the
+    # decoder draws a larger grid whose position embedding runs on past the frame, and its border is cropped off, so
+    # the frame's edge rows are no longer the edge of the decoder's convs. In Language-Table the arm enters the view
+    # at the frame's top edge, where the background slot won 40-46 % of its pixels (rows 6-11: 3-7 %).
+    decoder_margin: float = 0.0
     # Frames per training clip (the predictor's LSTM state is reset at each clip start).
     clip_len: int = 6
     # SAVi's conditional variant: the first this many slots of a video are made from the objects' (y, x) image
@@ -142,6 +147,15 @@ class SAViConfig:
                 f"SAViConfig decoder_resolution / decoder_broadcast_size must be a power of two (the decoder doubles "
                 f"the grid until it is {self.resolved_decoder_resolution} px), got "
                 f"{self.resolved_decoder_resolution} / {self.resolved_broadcast_size}"
+            )
+        if (
+            self.decoder_margin < 0
+            or self.decoder_margin * ratio != int(self.decoder_margin * ratio)
+            or (2 * self.decoder_margin != int(2 * self.decoder_margin))
+        ):
+            raise ValueError(
+                f"SAViConfig.decoder_margin must be >= 0, a multiple of 0.5 and a whole number of decoder pixels "
+                f"(decoder_resolution / decoder_broadcast_size = {ratio:g} per cell), got {self.decoder_margin}"
             )
         if not 0 <= self.num_conditioned_slots <= self.num_slots:
             raise ValueError(
@@ -242,9 +256,11 @@ def pixel_centres(size: int) -> Tensor:
     return torch.stack([y, x], dim=-1).reshape(-1, 2)
 
 
-def position_grid(size: int, device=None) -> Tensor:
-    """(size, size, 4) grid of (y, x, 1-y, 1-x), each from 0 to 1: SAVi's soft position input."""
-    ramp = torch.linspace(0.0, 1.0, size, device=device)
+def position_grid(size: int, device=None, margin: float = 0.0) -> Tensor:
+    """(size + 2 margin, size + 2 margin, 4) grid of (y, x, 1-y, 1-x): SAVi's soft position input, each from 0 to 1
+    over the size x size cells; `margin` cells beyond each side go on past 0 and 1 at the same spacing."""
+    reach = margin / max(1, size - 1)
+    ramp = torch.linspace(-reach, 1.0 + reach, round(size + 2 * margin), device=device)
     y, x = torch.meshgrid(ramp, ramp, indexing="ij")
     return torch.stack([y, x, 1.0 - y, 1.0 - x], dim=-1)
 
@@ -252,10 +268,10 @@ def position_grid(size: int, device=None) -> Tensor:
 class SoftPositionEmbedding(nn.Module):
     """Adds a learned linear function of the (y, x, 1-y, 1-x) grid to a channels-last feature map."""
 
-    def __init__(self, channels: int, size: int):
+    def __init__(self, channels: int, size: int, margin: float = 0.0):
         super().__init__()
         self.projection = nn.Linear(4, channels)
-        self.register_buffer("grid", position_grid(size), persistent=False)
+        self.register_buffer("grid", position_grid(size, margin=margin), persistent=False)
 
     def forward(self, features: Tensor) -> Tensor:
         return features + self.projection(self.grid)
@@ -425,15 +441,20 @@ class SpatialBroadcastDecoder(nn.Module):
     and stride-2 transposed convs double the grid until it is `decoder_resolution`; one stride-1
     layer and a 1x1 conv to 4 channels follow (SlotFormer's layout), then a bilinear upsampling to
     the image size if the decoder draws smaller (or, with `decoder_learned_upsampling`, a stride-2
-    transposed conv to 4 channels instead of both).
+    transposed conv to 4 channels instead of both). With a `decoder_margin` the grid reaches past the
+    frame and what is drawn there is cropped off before the upsampling.
     """
 
     def __init__(self, config: SAViConfig):
         super().__init__()
-        self.broadcast_size = config.resolved_broadcast_size
-        self.position = SoftPositionEmbedding(config.slot_dim, self.broadcast_size)
+        self.grid_size = round(config.resolved_broadcast_size + 2 * config.decoder_margin)
+        self.position = SoftPositionEmbedding(config.slot_dim, config.resolved_broadcast_size, config.decoder_margin)
         self.image_size = config.image_size
-        num_upsamplings = round(math.log2(config.resolved_decoder_resolution / self.broadcast_size))
+        pixels_per_cell = config.resolved_decoder_resolution // config.resolved_broadcast_size
+        if config.decoder_learned_upsampling:
+            pixels_per_cell *= 2
+        self.crop = round(config.decoder_margin * pixels_per_cell)
+        num_upsamplings = round(math.log2(config.resolved_decoder_resolution / config.resolved_broadcast_size))
         kernel, padding = config.decoder_kernel_size, config.decoder_kernel_size // 2
         layers = []
         in_channels = config.slot_dim
@@ -459,9 +480,11 @@ class SpatialBroadcastDecoder(nn.Module):
 
     def forward(self, slots: Tensor) -> Tensor:
         """slots (M, D) -> (M, 4, H, W)."""
-        grid = slots[:, None, None, :].expand(-1, self.broadcast_size, self.broadcast_size, -1)
+        grid = slots[:, None, None, :].expand(-1, self.grid_size, self.grid_size, -1)
         grid = self.position(grid).permute(0, 3, 1, 2)
         decoded = self.convs(grid)
+        if self.crop:
+            decoded = decoded[..., self.crop : -self.crop, self.crop : -self.crop]
         if decoded.shape[-1] != self.image_size:
             decoded = F.interpolate(
                 decoded, size=(self.image_size, self.image_size), mode="bilinear", align_corners=False

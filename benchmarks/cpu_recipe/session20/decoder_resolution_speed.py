@@ -24,6 +24,9 @@ VARIANTS = {
     # Session 21: half the channels make each layer 4x cheaper, so the 64-px decoder has the 32-px one's FLOPs.
     "64-px decoder, 16 channels": {"decoder_resolution": 64, "decoder_channels": 16},
     "64-px decoder, 24 channels": {"decoder_resolution": 64, "decoder_channels": 24},
+    # Session 22: the 32-px decoder drawing half a cell / a cell beyond each side of the frame (cropped off).
+    "32-px decoder, margin 0.5 cell": {"decoder_margin": 0.5},
+    "32-px decoder, margin 1 cell": {"decoder_margin": 1.0},
 }
 
 
