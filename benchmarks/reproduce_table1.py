@@ -33,6 +33,7 @@ command with its wall time. A quick run of the whole pipeline (minutes, numbers 
 
 import argparse
 import datetime
+import importlib.metadata
 import importlib.util
 import json
 import math
@@ -354,6 +355,8 @@ class Experiment:
 
 # glibc's settings that `make recipe` passes (Makefile, KEEP_FREED_MEMORY): they change every stage's speed.
 MALLOC_SETTINGS = ("MALLOC_MMAP_MAX_", "MALLOC_TRIM_THRESHOLD_")
+# Recorded per run: the same settings gave other digits under another install (Session 24), so a run says which.
+RECORDED_PACKAGES = ("torch", "numpy", "pybullet", "lerobot", "transformers")
 
 
 def cpu_model() -> str:
@@ -365,10 +368,11 @@ def cpu_model() -> str:
 
 @contextmanager
 def recorded_run(layout: Layout):
-    """Append this invocation (start, end, load averages, settings of the OpenMP threads) to machine.json.
+    """Append this invocation (start, end, load averages, package versions, OpenMP settings) to machine.json.
 
     Invocations side by side on one --out each rewrite only their own entry (matched by start time and process)."""
     run = {"start": now(), "pid": os.getpid(), "loadavg_start": os.getloadavg(), "argv": sys.argv}
+    run["packages"] = {name: importlib.metadata.version(name) for name in RECORDED_PACKAGES}
 
     def save():
         machine = read_json(layout.machine) or {"runs": []}

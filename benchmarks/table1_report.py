@@ -409,9 +409,10 @@ def machine_section(layout: Layout) -> list[str]:
     for run in machine["runs"]:
         end = f"{run['end']} ({run['status']})" if "end" in run else "no end recorded (still running, or killed)"
         load_end = " / ".join(f"{value:.2f}" for value in run["loadavg_end"]) if run.get("loadavg_end") else "—"
+        packages = ", ".join(f"{name} {version}" for name, version in run.get("packages", {}).items())
         lines.append(
             f"  - {run['start']} -> {end}: load {' / '.join(f'{value:.2f}' for value in run['loadavg_start'])} "
-            f"-> {load_end}; `{shlex.join(run['argv'])}`"
+            f"-> {load_end}; `{shlex.join(run['argv'])}`" + (f"; {packages}" if packages else "")
         )
     return lines
 

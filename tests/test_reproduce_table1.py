@@ -1,5 +1,6 @@
 """The plan of `make reproduce` / `make recipe` (benchmarks/reproduce_table1.py --dry-run: the commands, none run)."""
 
+import importlib.metadata
 import subprocess
 import sys
 from pathlib import Path
@@ -77,3 +78,16 @@ def test_negative_fine_tune_steps_are_refused_by_name(tmp_path):
     )  # fmt: skip
     assert result.returncode == 2
     assert "--savi-long-clips-steps must be at least 0, got -1" in result.stderr
+
+
+def test_the_report_names_the_installed_torch_of_each_recorded_run(tmp_path):
+    # The same settings gave other digits under another install (RESULTS_cpu_recipe.md, Session 24).
+    sys.path.insert(0, str(SCRIPT.parent))
+    from reproduce_table1 import recorded_run
+    from table1_report import Layout, machine_section
+
+    layout = Layout(tmp_path)
+    with recorded_run(layout):
+        pass
+    (run_line,) = [line for line in machine_section(layout) if "(finished)" in line]
+    assert f"torch {importlib.metadata.version('torch')}" in run_line
