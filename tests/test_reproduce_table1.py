@@ -80,9 +80,9 @@ def test_negative_fine_tune_steps_are_refused_by_name(tmp_path):
     assert "--savi-long-clips-steps must be at least 0, got -1" in result.stderr
 
 
-def test_the_report_names_the_installed_torch_of_each_recorded_run(tmp_path):
+def test_the_report_names_the_installed_torch_of_each_recorded_run(tmp_path, monkeypatch):
     # The same settings gave other digits under another install (RESULTS_cpu_recipe.md, Session 24).
-    sys.path.insert(0, str(SCRIPT.parent))
+    monkeypatch.syspath_prepend(str(SCRIPT.parent))
     from reproduce_table1 import recorded_run
     from table1_report import Layout, machine_section
 

@@ -21,6 +21,11 @@ def shares(slot_labels: np.ndarray, where: np.ndarray, num_slots: int) -> np.nda
     return np.bincount(slot_labels[where], minlength=num_slots) / max(1, where.sum())
 
 
+def arm_mask(episode) -> np.ndarray:
+    """(T, H, W) bool: where the episode's segmentation shows the arm (label 0 is the background, i + 1 object i)."""
+    return episode.labels == episode.object_names.index("arm") + 1
+
+
 def checkpoints_and_episodes_parser(description: str) -> argparse.ArgumentParser:
     """The arguments every arm script takes; a script with more adds them to this parser."""
     parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -61,7 +66,7 @@ def main() -> None:
         scores, arm_shares, background_shares = [], [], []
         for episode, masks in episodes:
             slot_labels, true_labels = masks.argmax(dim=1).numpy(), episode.labels
-            foreground, arm = true_labels > 0, true_labels == episode.object_names.index("arm") + 1
+            foreground, arm = true_labels > 0, arm_mask(episode)
             scores.append(
                 (fg_ari(true_labels, slot_labels, foreground), mean_best_overlap(true_labels, slot_labels, foreground))
             )

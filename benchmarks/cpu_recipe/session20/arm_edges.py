@@ -19,7 +19,7 @@ from scipy.ndimage import binary_erosion
 from lerobot_slotwm.quality.metrics import fg_ari
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "session19"))
-from arm_slots import parse_checkpoints_and_episodes, savi_masks_on_held_out_episodes
+from arm_slots import arm_mask, parse_checkpoints_and_episodes, savi_masks_on_held_out_episodes
 
 
 def main() -> None:
@@ -30,7 +30,7 @@ def main() -> None:
         pusher = config.savi.num_conditioned_slots - 1
         for episode, masks in episodes:
             slot_labels = masks.argmax(dim=1).numpy()
-            arms = episode.labels == episode.object_names.index("arm") + 1
+            arms = arm_mask(episode)
             edges = arms & ~binary_erosion(arms, structure=np.ones((1, 3, 3), bool))  # each frame's own outline
             won = slot_labels == masks.shape[1] - 1
             arm_pixels, edge_pixels = arm_pixels + arms.sum(), edge_pixels + edges.sum()

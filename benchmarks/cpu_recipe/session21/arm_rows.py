@@ -22,7 +22,7 @@ from PIL import Image
 from lerobot_slotwm.quality.metrics import fg_ari
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "session19"))
-from arm_slots import checkpoints_and_episodes_parser, savi_masks_on_held_out_episodes
+from arm_slots import arm_mask, checkpoints_and_episodes_parser, savi_masks_on_held_out_episodes
 
 PICTURE_FRAMES = (10, 40, 70)
 
@@ -40,7 +40,7 @@ def main() -> None:
         scores, scores_with_top = [], []
         for episode_index, (episode, masks) in enumerate(episodes):
             slot_labels = masks.argmax(dim=1).numpy()
-            arms = episode.labels == episode.object_names.index("arm") + 1
+            arms = arm_mask(episode)
             top = np.zeros_like(arms)
             top[:, : args.top_rows] = True
             won = arms & (slot_labels == background)

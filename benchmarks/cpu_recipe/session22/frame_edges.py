@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "session19"))
-from arm_slots import parse_checkpoints_and_episodes, savi_masks_on_held_out_episodes
+from arm_slots import arm_mask, parse_checkpoints_and_episodes, savi_masks_on_held_out_episodes
 
 ROW_GROUPS = ((0, 2), (2, 6), (6, 12), (12, None))
 EDGE_COLUMNS = 6
@@ -29,7 +29,7 @@ def main() -> None:
         arm_per_row = lost_per_row = off_arm_per_column = pusher_per_column = 0
         for episode, masks in episodes:
             slot_labels = masks.argmax(dim=1).numpy()
-            arms = episode.labels == episode.object_names.index("arm") + 1
+            arms = arm_mask(episode)
             arm_per_row = arm_per_row + arms.sum(axis=(0, 2))
             lost_per_row = lost_per_row + (arms & (slot_labels == background)).sum(axis=(0, 2))
             scenery = episode.labels == 0
