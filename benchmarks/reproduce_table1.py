@@ -61,6 +61,7 @@ from table1_report import (
 from lerobot_slotwm.demo import (
     BIN,
     CONFIGS,
+    IMAGE_SIZE,
     collect_command,
     dataset_flags,
     eval_command,
@@ -84,6 +85,7 @@ ACTION_DECODER_FLAGS = {
 
 
 NUM_FUTURE_FLAG = "--policy.action_decoder.num_future="
+STATIC_SLOT_BACKGROUND_FLAG = "--policy.savi.static_slot_background=true"
 
 
 def uses_world_model(decoder_flags: list[str]) -> bool:
@@ -184,7 +186,17 @@ class Experiment:
         self.run("collect", "1. collect demos", demos, command)
 
     def train_savi(self) -> None:
-        self.train_stage("savi", "2. train SAVi", "savi", self.layout.demos, DEMOS_REPO_ID, self.args.savi_steps)
+        background = []
+        if STATIC_SLOT_BACKGROUND_FLAG in self.args.savi_flag:  # its SAVi draws the static slot from this picture
+            empty_scene = self.layout.empty_scene
+            self.run("empty_scene", "2. render the empty scene", empty_scene, [
+                str(BIN / "slotwm-data"), "empty-scene", f"--out={empty_scene}", "--image-size", str(IMAGE_SIZE),
+                str(IMAGE_SIZE),
+            ])  # fmt: skip
+            background = [f"--policy.background_image={empty_scene}"]
+        self.train_stage(
+            "savi", "2. train SAVi", "savi", self.layout.demos, DEMOS_REPO_ID, self.args.savi_steps, *background
+        )
         if not self.fine_tunes:
             print("[reproduce] 2. fine-tune SAVi on longer clips: skipped (--savi-long-clips-steps 0)")
             return

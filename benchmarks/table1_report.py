@@ -84,6 +84,10 @@ class Layout:
         return self.out / "data" / "demos"
 
     @property
+    def empty_scene(self) -> Path:
+        return self.out / "data" / "empty_scene.png"
+
+    @property
     def slots(self) -> Path:
         return self.out / "data" / "slots"
 

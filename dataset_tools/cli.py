@@ -8,9 +8,9 @@ import argparse
 import logging
 import sys
 
-from . import collect, convert, extract_slots, imagine
+from . import collect, convert, empty_scene, extract_slots, imagine
 
-COMMAND_MODULES = (convert, collect, extract_slots, imagine)
+COMMAND_MODULES = (convert, collect, empty_scene, extract_slots, imagine)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -58,6 +58,9 @@ class SlotWMConfig(PreTrainedConfig):
             one row per object) that a conditioned SAVi (`--policy.savi.num_conditioned_slots`) starts from:
             `slotwm-data collect` records them and our env returns them; Google's recordings do not have them.
         text_encoder: Hugging Face sentence encoder by name or local folder (frozen; not stored in checkpoints).
+        background_image: a PNG of the empty scene at SAVi's image size (`slotwm-data empty-scene`), the picture
+            the static slot of a SAVi with `savi.static_slot_background` draws. Read when that SAVi trains from
+            scratch; its checkpoints keep the picture, so stages and fine-tunes from them leave this out.
         savi, world_model, action_decoder: the three models' sizes and variants.
         optimizer_lr, optimizer_grad_clip_norm, scheduler_warmup_fraction: override the current stage's values of
             the paper's Table 7 (None keeps them).
@@ -70,6 +73,7 @@ class SlotWMConfig(PreTrainedConfig):
     imagined_slots_key: str = "observation.imagined_slots"
     object_locations_key: str = "observation.object_locations"
     text_encoder: str = DEFAULT_TEXT_ENCODER
+    background_image: str | None = None
 
     savi: SAViConfig = field(default_factory=SAViConfig)
     world_model: WorldModelConfig = field(default_factory=WorldModelConfig)
@@ -94,6 +98,11 @@ class SlotWMConfig(PreTrainedConfig):
         super().__post_init__()
         if self.stage not in STAGES:
             raise ValueError(f"--policy.stage={self.stage!r} is not a stage; choose one of {list(STAGES)}")
+        if self.background_image is not None and not self.savi.static_slot_background:
+            raise ValueError(
+                "--policy.background_image is the picture of --policy.savi.static_slot_background=true; "
+                "set that too, or leave the image out"
+            )
         if self.action_decoder.num_past >= self.world_model.history:
             raise ValueError(
                 f"--policy.action_decoder.num_past={self.action_decoder.num_past} must be smaller than "

@@ -14,12 +14,14 @@ import contextvars
 import os
 from pathlib import Path
 
+import numpy as np
 import torch
 from huggingface_hub import hf_hub_download
 from huggingface_hub.constants import CONFIG_NAME
 from lerobot.configs import PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
+from PIL import Image
 from safetensors.torch import load_file
 from torch import Tensor, nn
 
@@ -79,6 +81,8 @@ class SlotWMPolicy(PreTrainedPolicy):
             )
         if config.init_from is not None and not _loading_pretrained.get():
             self._load_previous_stage(config.init_from)  # for the savi stage: fine-tuning a SAVi
+        if config.savi.static_slot_background and not _loading_pretrained.get():
+            self._set_savi_background()
         for module in self.frozen_modules():
             module.requires_grad_(False)
         self._imagined_future_checked = False
@@ -145,6 +149,36 @@ class SlotWMPolicy(PreTrainedPolicy):
             )
         for name in needed:
             getattr(self, name).load_state_dict(module_state(state, name))
+
+    def _set_savi_background(self) -> None:
+        """A SAVi trained from scratch reads its static slot's picture from --policy.background_image; one loaded
+        from init_from already has it."""
+        path = self.config.background_image
+        if self.config.init_from is not None:
+            if path is not None:
+                raise ValueError(
+                    f"--policy.background_image={path}: the SAVi of --policy.init_from={self.config.init_from} "
+                    f"keeps the picture it trained with; leave --policy.background_image out"
+                )
+            return
+        if path is None:
+            raise ValueError(
+                "--policy.savi.static_slot_background=true draws the static slot from a picture of the empty scene: "
+                "pass --policy.background_image=<png> (`slotwm-data empty-scene --out <png>` renders our simulator's)"
+            )
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"--policy.background_image={path}: no such file")
+        with Image.open(path) as image:
+            pixels = np.array(image.convert("RGB"))
+        size = self.config.savi.image_size
+        if pixels.shape[:2] != (size, size):
+            raise ValueError(
+                f"--policy.background_image={path} is {pixels.shape[1]}x{pixels.shape[0]} px; SAVi draws "
+                f"{size}x{size} (--policy.savi.image_size); render it with `slotwm-data empty-scene --image-size "
+                f"{size} {size}`"
+            )
+        image = torch.from_numpy(pixels).permute(2, 0, 1).float() / 255 * 2 - 1  # as the frames reach SAVi
+        self.savi.set_background(image)
 
     # --- training ---------------------------------------------------------------------------------------------------
 

@@ -194,3 +194,22 @@ def test_bad_flags_are_refused_with_the_valid_values(tmp_path, capsys):
         assert flag in help_text
     assert main(["collect", "--repo-id", "t/x", "--root", str(tmp_path / "b"), "--task", "nope"]) == 1
     assert "valid: block2block" in capsys.readouterr().err
+
+
+def test_empty_scene_writes_the_recorded_frames_background_and_keeps_an_existing_file(oracle_dataset, tmp_path, capsys):
+    from PIL import Image
+
+    out = tmp_path / "empty.png"
+    assert main(["empty-scene", f"--out={out}", "--image-size", *map(str, SIZE)]) == 0
+    empty = np.asarray(Image.open(out))
+    assert empty.shape == (48, 64, 3)
+    frame = np.asarray(load(oracle_dataset[0])[0]["observation.images.rgb"].permute(1, 2, 0) * 255)
+    frame = frame.round().astype(np.uint8)
+    assert frame.shape == empty.shape  # the fixture's frames are of this size (image storage: lossless)
+    same = np.all(frame == empty, axis=-1).mean()
+    assert 0.8 < same < 1  # the board and floor are the same pixels, the arm and blocks are not
+    out.write_bytes(b"keep me")
+    assert main(["empty-scene", f"--out={out}"]) == 1
+    assert "--out" in capsys.readouterr().err and out.read_bytes() == b"keep me"
+    assert main(["empty-scene", f"--out={tmp_path / 'nowhere' / 'x.png'}"]) == 1
+    assert "does not exist" in capsys.readouterr().err

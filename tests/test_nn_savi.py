@@ -435,3 +435,31 @@ def test_static_learned_slots_need_conditioned_and_learned_slots():
             ValueError, match=f"static_learned_slots needs.*between 1 and num_slots - 1 = 2, got {num_conditioned}"
         ):
             tiny_config(num_conditioned_slots=num_conditioned, static_learned_slots=True)
+
+
+def test_the_static_slot_draws_the_given_background_and_only_where_its_mask_is():
+    torch.manual_seed(0)
+    config = tiny_config(num_conditioned_slots=2, static_learned_slots=True, static_slot_background=True)
+    model = SAVi(config)
+    slots = torch.randn(2, 4, 3, 16)
+    before, masks = model.decode(slots)
+    background = torch.rand(3, 16, 16) * 2 - 1
+    model.set_background(background)
+    after, same_masks = model.decode(slots)
+    assert torch.equal(masks, same_masks)  # the picture is the static slot's colours, not its mask
+    assert torch.allclose(after - before, masks[..., 2, :, :, :] * background, atol=1e-6)
+    restored = SAVi(config)
+    restored.load_state_dict(model.state_dict())  # the checkpoint keeps the picture
+    assert torch.equal(restored.background, background)
+    with pytest.raises(ValueError, match=r"needs a \(3, 16, 16\) image, got \(3, 8, 8\)"):
+        model.set_background(torch.zeros(3, 8, 8))
+    with pytest.raises(ValueError, match=r"in \[-1, 1\]"):
+        model.set_background(torch.full((3, 16, 16), 2.0))
+    with pytest.raises(ValueError, match="static_slot_background=True"):
+        SAVi(tiny_config()).set_background(background)
+
+
+def test_a_static_slot_background_needs_one_static_learned_slot():
+    for overrides in (dict(num_conditioned_slots=2), dict(num_conditioned_slots=1, static_learned_slots=True)):
+        with pytest.raises(ValueError, match="static_slot_background needs static_learned_slots=True and exactly one"):
+            tiny_config(static_slot_background=True, **overrides)

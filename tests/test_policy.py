@@ -1,8 +1,12 @@
 """The slotwm policy's three stages, checkpoints and inference on synthetic batches (tiny sizes, no dataset)."""
 
+import dataclasses
+
+import numpy as np
 import pytest
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
+from PIL import Image
 from tiny_models import HISTORY, ROLLOUT, SIZE, SLOT_DIM, SLOTS, tiny_savi, tiny_slotwm_config
 
 from lerobot_slotwm.configuration_slotwm import SlotWMConfig
@@ -323,6 +327,34 @@ def test_conditioned_policy_starts_from_the_first_frames_object_locations(condit
     policy.reset()
     with pytest.raises(ValueError, match=r"no 'observation.object_locations'.*--env.type=language_table"):
         policy.select_action({"observation.images.rgb": frames[0], "task": INSTRUCTIONS[:1]})
+
+
+def test_a_static_slot_background_is_read_from_its_png_and_kept_by_the_checkpoints(tmp_path, tiny_t5):
+    savi_config = tiny_savi(num_conditioned_slots=SLOTS - 1, static_learned_slots=True, static_slot_background=True)
+    config = make_config("savi", tiny_t5, savi=savi_config)
+    with pytest.raises(ValueError, match="pass --policy.background_image=<png>.*slotwm-data empty-scene"):
+        SlotWMPolicy(config)
+    with pytest.raises(FileNotFoundError, match="--policy.background_image=.*missing.png: no such file"):
+        SlotWMPolicy(dataclasses.replace(config, background_image=str(tmp_path / "missing.png")))
+    small = tmp_path / "small.png"
+    Image.fromarray(np.zeros((8, 8, 3), dtype=np.uint8)).save(small)
+    with pytest.raises(ValueError, match=rf"small.png is 8x8 px; SAVi draws {SIZE}x{SIZE}.*--image-size {SIZE} {SIZE}"):
+        SlotWMPolicy(dataclasses.replace(config, background_image=str(small)))
+    with pytest.raises(ValueError, match="--policy.background_image is the picture of.*static_slot_background=true"):
+        dataclasses.replace(make_config("savi", tiny_t5), background_image=str(small))
+
+    pixels = np.random.default_rng(0).integers(0, 256, (SIZE, SIZE, 3), dtype=np.uint8)
+    Image.fromarray(pixels).save(tmp_path / "empty.png")
+    savi = SlotWMPolicy(dataclasses.replace(config, background_image=str(tmp_path / "empty.png")))
+    expected = torch.from_numpy(pixels).permute(2, 0, 1).float() / 255 * 2 - 1
+    assert torch.equal(savi.savi.background, expected)
+    savi.save_pretrained(tmp_path / "savi")
+    (tmp_path / "empty.png").unlink()  # the checkpoints need the png no more
+    assert torch.equal(SlotWMPolicy.from_pretrained(tmp_path / "savi").savi.background, expected)
+    world_model = SlotWMPolicy(make_config("world_model", tiny_t5, init_from=tmp_path / "savi", savi=savi_config))
+    assert torch.equal(world_model.savi.background, expected)
+    with pytest.raises(ValueError, match="keeps the picture it trained with; leave --policy.background_image out"):
+        SlotWMPolicy(dataclasses.replace(config, init_from=str(tmp_path / "savi"), background_image=str(small)))
 
 
 def test_stage_delta_indices():

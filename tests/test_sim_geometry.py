@@ -204,3 +204,16 @@ def test_unknown_block_names_list_valid_values():
         blocks.block_shape("purple_moon")
     assert blocks.block_colour("yellow_pentagon") == "yellow" and blocks.block_shape("green_star") == "star"
     assert set(blocks.BLOCK_SETS) == {"4", "4-unseen", "8"}
+
+
+def test_the_empty_scene_is_every_frames_background_and_none_of_its_arm_or_blocks(world):
+    spread_out(world)
+    world.teleport_effector((0.3, 0.1))
+    frame, mask = world.render(90, 160), world.segmentation(90, 160)
+    names = np.vectorize(lambda body: world.segmentation_names[int(body)])(mask)
+    empty = scene.render_empty_scene(90, 160)
+    same = np.all(frame == empty, axis=-1)
+    background = np.isin(names, ["board", "floor"])
+    assert same[background].all()  # board and floor, pixel for pixel
+    for thing in ("arm", *world.object_names):
+        assert (names == thing).any() and same[names == thing].mean() < 0.05, thing

@@ -109,6 +109,12 @@ class SAViConfig:
     # every frame, so whatever moves, the arm above all, must be drawn by the conditioned slots (the arm split between
     # the pusher's slot and the background slot was FG-ARI's gap: Finding 13 in benchmarks/RESULTS_cpu_recipe.md).
     static_learned_slots: bool = False
+    # Not in the paper, off by default. With static_learned_slots and one learned slot: that slot's colours are a
+    # given picture of the empty scene (the buffer `SAVi.background`, set by `set_background`) instead of its
+    # decoder's; its mask is still learned. A learned static slot painted the forearm's colour where the arm is in
+    # most frames (Finding 17 in benchmarks/RESULTS_cpu_recipe.md); with the empty board's colours it pays for every
+    # arm pixel it takes, so the arm must go to a conditioned slot.
+    static_slot_background: bool = False
 
     def __post_init__(self):
         for name in ("num_slots", "slot_dim", "image_size", "num_iterations", "predictor_num_layers", "clip_len"):
@@ -175,6 +181,14 @@ class SAViConfig:
                 f"SAViConfig.static_learned_slots needs conditioned slots and at least one learned slot: "
                 f"num_conditioned_slots must be between 1 and num_slots - 1 = {self.num_slots - 1}, "
                 f"got {self.num_conditioned_slots}"
+            )
+        if self.static_slot_background and not (
+            self.static_learned_slots and self.num_slots - self.num_conditioned_slots == 1
+        ):
+            raise ValueError(
+                "SAViConfig.static_slot_background needs static_learned_slots=True and exactly one learned slot "
+                f"(num_conditioned_slots = num_slots - 1 = {self.num_slots - 1}), got static_learned_slots="
+                f"{self.static_learned_slots}, num_conditioned_slots={self.num_conditioned_slots}"
             )
         if self.tracking_width <= 0:
             raise ValueError(f"SAViConfig.tracking_width must be > 0, got {self.tracking_width}")
@@ -532,6 +546,20 @@ class SAVi(nn.Module):
         )
         self.predictor = SlotPredictor(config)
         self.decoder = SpatialBroadcastDecoder(config)
+        if config.static_slot_background:
+            # Saved with the weights, so a checkpoint draws the picture it trained with.
+            self.register_buffer("background", torch.zeros(3, config.image_size, config.image_size))
+
+    def set_background(self, image: Tensor) -> None:
+        """The empty scene (3, H, W) in [-1, 1] that the static slot draws (SAViConfig.static_slot_background)."""
+        if not self.config.static_slot_background:
+            raise ValueError("SAVi.set_background needs a SAVi built with SAViConfig.static_slot_background=True")
+        size = self.config.image_size
+        if tuple(image.shape) != (3, size, size):
+            raise ValueError(f"SAVi.set_background needs a (3, {size}, {size}) image, got {tuple(image.shape)}")
+        if image.min() < -1 or image.max() > 1:
+            raise ValueError("SAVi.set_background needs an image in [-1, 1] (the frames' range)")
+        self.background.copy_(image)
 
     def initial_state(self, batch_size: int, positions: Tensor | None = None) -> SAViState:
         """The state before a video's first frame: initial slots, zeroed LSTM.
@@ -583,6 +611,9 @@ class SAVi(nn.Module):
         decoded = self.decoder(slots.reshape(-1, slot_dim))
         decoded = decoded.reshape(*leading, num_slots, *decoded.shape[1:])
         rgb, alpha = decoded[..., :3, :, :], decoded[..., 3:, :, :]
+        if self.config.static_slot_background:
+            background = self.background.expand(*leading, 1, *self.background.shape)
+            rgb = torch.cat([rgb[..., :-1, :, :, :], background], dim=-4)
         masks = alpha.softmax(dim=-4)
         reconstruction = (rgb * masks).sum(dim=-4)
         return reconstruction, masks

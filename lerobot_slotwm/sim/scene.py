@@ -449,7 +449,27 @@ class LanguageTableScene:
         segmentation = self._camera_image(height, width, with_segmentation=True)[4]
         return np.asarray(segmentation, dtype=np.int32).reshape(height, width)
 
+    def hide_robot(self) -> None:
+        """Make the arm and the pusher invisible to the camera (TinyRenderer skips a fully transparent visual)."""
+        for link in range(-1, self.client.getNumJoints(self._robot_id)):
+            self.client.changeVisualShape(self._robot_id, link, rgbaColor=(1, 1, 1, 0))
+        self.client.changeVisualShape(self._pusher_id, -1, rgbaColor=(1, 1, 1, 0))
+
     def close(self) -> None:
         if self.client is not None:
             self.client.disconnect()
             self.client = None
+
+
+def render_empty_scene(height: int, width: int) -> np.ndarray:
+    """The camera's image of the board and floor alone, uint8 (height, width, 3): no arm, no pusher, no object.
+
+    Under the fixed camera and light this is every frame's background, pixel for pixel: the picture a static
+    background slot can be told to draw (`SAViConfig.static_slot_background`).
+    """
+    scene = LanguageTableScene(block_names=(), with_pole=False)
+    try:
+        scene.hide_robot()
+        return scene.render(height, width)
+    finally:
+        scene.close()
