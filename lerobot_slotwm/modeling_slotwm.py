@@ -45,7 +45,9 @@ STAGE_MODULES = {
 # SAVi fields that shape no weight (the clips it saw, its loss, its tracking prior's widths): a fine-tune may change
 # them, and a later stage takes them from its init_from checkpoint, so its configs need not repeat them and its
 # saved config says how SAVi trained.
-SAVI_TRAINING_FIELDS = ("clip_len", "saturation_loss_weight", "tracking_width", "last_slot_tracking_width")
+SAVI_TRAINING_FIELDS = (
+    "clip_len", "saturation_loss_weight", "foreground_loss_weight", "tracking_width", "last_slot_tracking_width",
+)  # fmt: skip
 # How far (relative to the slots' largest magnitude) a stored rollout may be from a live one: batching changes the
 # float rounding, another world model changes far more.
 IMAGINED_TOLERANCE = 1e-4

@@ -1,3 +1,5 @@
+import dataclasses
+
 import pytest
 import torch
 
@@ -463,3 +465,31 @@ def test_a_static_slot_background_needs_one_static_learned_slot():
     for overrides in (dict(num_conditioned_slots=2), dict(num_conditioned_slots=1, static_learned_slots=True)):
         with pytest.raises(ValueError, match="static_slot_background needs static_learned_slots=True and exactly one"):
             tiny_config(static_slot_background=True, **overrides)
+
+
+def test_the_foreground_weight_counts_an_error_off_the_empty_scene_more_than_one_on_it():
+    config = tiny_config(num_conditioned_slots=2, static_learned_slots=True, static_slot_background=True)
+    video = moving_squares_video(1, 3, 16)
+    positions = square_positions(video)
+    red = (video[0, 0, 0] == 1.0).nonzero()[0].tolist()  # a pixel of the red square in the first frame
+
+    def loss_with_an_error_at(model, row, column):
+        reconstruction = video.clone()
+        reconstruction[0, 0, :, row, column] += 0.5
+
+        def decode(slots):
+            return reconstruction, torch.full((*slots.shape[:-1], 1, 16, 16), 1 / 3)
+
+        model.decode = decode
+        return model(video, positions)["frame_loss"][0, 0].item()
+
+    for weight in (0.0, 10.0):
+        model = SAVi(dataclasses.replace(config, foreground_loss_weight=weight))
+        model.set_background(torch.full((3, 16, 16), -0.5))  # the video's grey board
+        on_square, on_board = loss_with_an_error_at(model, *red), loss_with_an_error_at(model, 15, 0)
+        if weight:
+            assert on_square > 5 * on_board
+        else:
+            assert on_square == pytest.approx(on_board)
+    with pytest.raises(ValueError, match="foreground_loss_weight needs static_slot_background=True"):
+        tiny_config(foreground_loss_weight=1.0)

@@ -115,6 +115,11 @@ class SAViConfig:
     # most frames (Finding 17 in benchmarks/RESULTS_cpu_recipe.md); with the empty board's colours it pays for every
     # arm pixel it takes, so the arm must go to a conditioned slot.
     static_slot_background: bool = False
+    # Not in the paper, off by default; needs static_slot_background. Adds w * d to the per-pixel loss weight, d the
+    # target's largest RGB difference from the empty scene (in [0, 1]): whatever is not board or floor counts up to
+    # w times more. The saturation weight counts the coloured blocks but not the white-and-grey arm (2.5 % of the
+    # recipe's weighted loss, Session 22), which is most of FG-ARI's foreground.
+    foreground_loss_weight: float = 0.0
 
     def __post_init__(self):
         for name in ("num_slots", "slot_dim", "image_size", "num_iterations", "predictor_num_layers", "clip_len"):
@@ -190,14 +195,21 @@ class SAViConfig:
                 f"(num_conditioned_slots = num_slots - 1 = {self.num_slots - 1}), got static_learned_slots="
                 f"{self.static_learned_slots}, num_conditioned_slots={self.num_conditioned_slots}"
             )
+        if self.foreground_loss_weight and not self.static_slot_background:
+            raise ValueError(
+                "SAViConfig.foreground_loss_weight needs static_slot_background=True (it weighs each pixel by its "
+                "difference from the static slot's empty scene)"
+            )
         if self.tracking_width <= 0:
             raise ValueError(f"SAViConfig.tracking_width must be > 0, got {self.tracking_width}")
         if self.last_slot_tracking_width is not None and self.last_slot_tracking_width <= 0:
             raise ValueError(
                 f"SAViConfig.last_slot_tracking_width must be > 0 (or None), got {self.last_slot_tracking_width}"
             )
-        if self.position_loss_weight < 0 or self.saturation_loss_weight < 0:
-            raise ValueError("SAViConfig.position_loss_weight and saturation_loss_weight must be >= 0")
+        if min(self.position_loss_weight, self.saturation_loss_weight, self.foreground_loss_weight) < 0:
+            raise ValueError(
+                "SAViConfig.position_loss_weight, saturation_loss_weight and foreground_loss_weight must be >= 0"
+            )
         if self.predictor_residual and not self.predictor_lstm:
             raise ValueError(
                 "SAViConfig.predictor_residual needs predictor_lstm=True (without the LSTM the predictor is the "
@@ -634,8 +646,11 @@ class SAVi(nn.Module):
         slots, attention, tracked = self._encode_with_attention(video, None if positions is None else positions[:, 0])
         reconstruction, masks = self.decode(slots)
         squared_error = (reconstruction - video).pow(2)
-        if config.saturation_loss_weight:
+        if config.saturation_loss_weight or config.foreground_loss_weight:
             weight = 1 + config.saturation_loss_weight * saturation(video)
+            if config.foreground_loss_weight:
+                difference = (video - self.background).abs().amax(dim=-3, keepdim=True) / 2
+                weight = weight + config.foreground_loss_weight * difference
             squared_error = squared_error * (weight / weight.mean(dim=(-2, -1), keepdim=True))
         recon_error = squared_error.mean(dim=(2, 3, 4))
         frame_loss = recon_error
