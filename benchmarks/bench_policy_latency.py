@@ -45,6 +45,7 @@ from lerobot.policies.act.configuration_act import ACTConfig
 from lerobot.policies.act.modeling_act import ACTPolicy
 from torch import Tensor
 
+from dataset_tools.empty_scene import write_empty_scene
 from lerobot_slotwm.configuration_slotwm import STAGES, SlotWMConfig
 from lerobot_slotwm.modeling_slotwm import SlotWMPolicy
 from lerobot_slotwm.nn.action_decoder import ActionDecoderConfig
@@ -109,7 +110,7 @@ def save_t5_base_sized_encoder(folder: Path) -> str:
     return str(folder)
 
 
-def slotwm_config(stage, sizes, text_encoder, init_from=None) -> SlotWMConfig:
+def slotwm_config(stage, sizes, text_encoder, init_from=None, background_image=None) -> SlotWMConfig:
     """The features a stage's dataset has: frames (savi) or slots, and the object locations if SAVi is conditioned."""
     savi, world_model, action_decoder, _ = sizes
     if stage == "savi":
@@ -122,6 +123,7 @@ def slotwm_config(stage, sizes, text_encoder, init_from=None) -> SlotWMConfig:
         device="cpu",
         stage=stage,
         init_from=None if init_from is None else str(init_from),
+        background_image=background_image,
         text_encoder=text_encoder,
         savi=savi,
         world_model=world_model,
@@ -141,9 +143,14 @@ def object_locations(savi: SAViConfig, *leading: int) -> dict[str, Tensor]:
 
 def build_slotwm_stages(sizes, text_encoder: str, workdir: Path) -> dict[str, SlotWMPolicy]:
     """Each stage's policy (random weights), built the way training builds them: each from the previous checkpoint."""
-    policies, init_from = {}, None
+    policies, init_from, background_image = {}, None, None
+    savi = sizes[0]
+    if savi.static_slot_background:  # the static slot's picture, which the first stage reads
+        background_image = workdir / "empty_scene.png"
+        write_empty_scene(background_image, savi.image_size, savi.image_size)
     for stage in STAGES:
-        policies[stage] = SlotWMPolicy(slotwm_config(stage, sizes, text_encoder, init_from))
+        picture = str(background_image) if stage == "savi" and background_image else None
+        policies[stage] = SlotWMPolicy(slotwm_config(stage, sizes, text_encoder, init_from, picture))
         init_from = workdir / stage
         policies[stage].save_pretrained(init_from)
     return policies

@@ -1,7 +1,8 @@
 """`make reproduce`: the paper's Table 1 on a CPU, through the commands a user types (issue 5's experiment).
 
      1. `slotwm-data collect`: scripted-oracle block2block demos, 4 blocks, 64x64 (--demos, --action-noise)
-     2. lerobot-train SAVi (configs/cpu/savi.json), then fine-tune it on 8-frame clips
+     2. `slotwm-data empty-scene` when the SAVi's static slot draws it (configs/cpu/ does: static_slot_background),
+        lerobot-train SAVi (configs/cpu/savi.json), then fine-tune it on 8-frame clips
         (configs/cpu/savi_long_clips.json: slots trained on short clips lose their objects after them,
         benchmarks/RESULTS_cpu_recipe.md Finding 8; with position tracking the fine-tune gains little, and
         --savi-long-clips-steps 0 skips it: `make recipe` does)
@@ -61,9 +62,10 @@ from table1_report import (
 from lerobot_slotwm.demo import (
     BIN,
     CONFIGS,
-    IMAGE_SIZE,
     collect_command,
     dataset_flags,
+    draws_the_empty_scene,
+    empty_scene_command,
     eval_command,
     extract_slots_command,
     imagine_command,
@@ -85,7 +87,6 @@ ACTION_DECODER_FLAGS = {
 
 
 NUM_FUTURE_FLAG = "--policy.action_decoder.num_future="
-STATIC_SLOT_BACKGROUND_FLAG = "--policy.savi.static_slot_background=true"
 
 
 def uses_world_model(decoder_flags: list[str]) -> bool:
@@ -187,12 +188,9 @@ class Experiment:
 
     def train_savi(self) -> None:
         background = []
-        if STATIC_SLOT_BACKGROUND_FLAG in self.args.savi_flag:  # its SAVi draws the static slot from this picture
+        if draws_the_empty_scene(self.args.savi_flag):  # its SAVi draws the static slot from this picture
             empty_scene = self.layout.empty_scene
-            self.run("empty_scene", "2. render the empty scene", empty_scene, [
-                str(BIN / "slotwm-data"), "empty-scene", f"--out={empty_scene}", "--image-size", str(IMAGE_SIZE),
-                str(IMAGE_SIZE),
-            ])  # fmt: skip
+            self.run("empty_scene", "2. render the empty scene", empty_scene, empty_scene_command(empty_scene))
             background = [f"--policy.background_image={empty_scene}"]
         self.train_stage(
             "savi", "2. train SAVi", "savi", self.layout.demos, DEMOS_REPO_ID, self.args.savi_steps, *background

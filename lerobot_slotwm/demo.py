@@ -1,8 +1,8 @@
 """`make demo`: the whole job, small, on embedded defaults, through the same commands a user types.
 
-1. the scripted oracle on every task family (success table), 2. oracle demos -> LeRobotDataset, 3. SAVi with
-lerobot-train, 4. extract-slots, 5. the world model, then `imagine` (its rollouts stored), 6. the action decoder,
-7. lerobot-eval in the simulator.
+1. the scripted oracle on every task family (success table), 2. oracle demos -> LeRobotDataset, 3. the empty scene
+its static slot draws (`slotwm-data empty-scene`), SAVi with lerobot-train, 4. extract-slots, 5. the world model,
+then `imagine` (its rollouts stored), 6. the action decoder, 7. lerobot-eval in the simulator.
 Everything goes to `outputs/demo/` (or --out); a step whose result exists is skipped, so an interrupted demo
 continues where it stopped. The sizes are configs/cpu/'s with few steps: the success rate it prints is real, but
 this is a smoke run of the pipeline, not the recipe (that is `configs/cpu/` with its full step counts).
@@ -25,6 +25,7 @@ from lerobot_slotwm.sim.tasks import FAMILIES
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "cpu"
 BIN = Path(sys.executable).parent
 IMAGE_SIZE = 64
+STATIC_SLOT_BACKGROUND_FLAG = "--policy.savi.static_slot_background="
 
 
 def run_step(name: str, done: Path, command: list[str], log: Path | None = None, tag: str = "demo") -> None:
@@ -88,6 +89,20 @@ def collect_command(root: Path, repo_id: str, episodes: int, action_noise: float
     ]  # fmt: skip
 
 
+def draws_the_empty_scene(savi_flags: list[str]) -> bool:
+    """Whether configs/cpu/savi.json's SAVi, with these --policy.savi flags on top (the last one wins), has its static
+    slot draw the empty scene (`savi.static_slot_background`): its training then needs the picture."""
+    for flag in reversed(savi_flags):
+        if flag.startswith(STATIC_SLOT_BACKGROUND_FLAG):
+            return flag[len(STATIC_SLOT_BACKGROUND_FLAG) :].lower() in ("true", "1", "yes")
+    return bool(json.loads((CONFIGS / "savi.json").read_text())["policy"]["savi"].get("static_slot_background"))
+
+
+def empty_scene_command(out: Path) -> list[str]:
+    """The simulator's board and floor alone at IMAGE_SIZE, the picture of the SAVi's static slot."""
+    return [str(BIN / "slotwm-data"), "empty-scene", f"--out={out}", "--image-size", str(IMAGE_SIZE), str(IMAGE_SIZE)]
+
+
 def extract_slots_command(savi: Path, demos: Path, demos_repo_id: str, slots: Path, slots_repo_id: str) -> list[str]:
     return [
         str(BIN / "slotwm-data"), "extract-slots", f"--savi={savi}", f"--dataset-repo-id={demos_repo_id}",
@@ -144,8 +159,13 @@ def main(argv: list[str] | None = None) -> None:
 
     demos, slots = out / "data" / "demos", out / "data" / "slots"
     run_step("2. collect", demos, collect_command(demos, "local/demo_demos", args.demos))
+    background = []
+    if draws_the_empty_scene([]):
+        empty_scene = out / "data" / "empty_scene.png"
+        run_step("3. render the empty scene", empty_scene, empty_scene_command(empty_scene))
+        background = [f"--policy.background_image={empty_scene}"]
     savi = out / "savi" / "checkpoints" / "last" / "pretrained_model"
-    run_step("3. train SAVi", savi, train("savi", demos, "local/demo_demos", args.savi_steps))
+    run_step("3. train SAVi", savi, train("savi", demos, "local/demo_demos", args.savi_steps, *background))
     run_step(
         "4. extract slots", slots, extract_slots_command(savi, demos, "local/demo_demos", slots, "local/demo_slots")
     )

@@ -64,7 +64,10 @@ def oracle_demos(tmp_path_factory) -> Path:
 
 
 def test_three_stages_train_with_lerobot_train_and_the_result_runs_in_lerobot_eval(oracle_demos, tmp_path, tiny_t5):
-    first_savi = train("savi", oracle_demos, tmp_path / "savi")
+    # configs/cpu/'s static slot draws the empty scene: the first SAVi reads it, the later stages take it from there.
+    empty_scene = tmp_path / "empty_scene.png"
+    run([str(BIN / "slotwm-data"), "empty-scene", f"--out={empty_scene}", "--image-size", str(SIZE), str(SIZE)])
+    first_savi = train("savi", oracle_demos, tmp_path / "savi", f"--policy.background_image={empty_scene}")
     # Fine-tuned on longer clips; the later stages' configs keep saying the first clip length, and need not.
     savi = train(
         "savi_long_clips", oracle_demos, tmp_path / "savi_long", f"--policy.init_from={first_savi}",

@@ -93,13 +93,15 @@ def test_the_report_names_the_installed_torch_of_each_recorded_run(tmp_path, mon
     assert f"torch {importlib.metadata.version('torch')}" in run_line
 
 
-def test_a_static_slot_background_renders_the_empty_scene_for_the_first_savi_only(tmp_path):
-    flag = "--savi-flag=--policy.savi.static_slot_background=true"
-    commands = planned_commands(tmp_path, "--rows", "no_world_model", flag)
+def test_the_recipes_static_slot_background_renders_the_empty_scene_for_the_first_savi_only(tmp_path):
+    commands = planned_commands(tmp_path, "--rows", "no_world_model")  # configs/cpu/ sets static_slot_background
     empty_scene = tmp_path / "data" / "empty_scene.png"
     (render,) = [line for line in commands if "slotwm-data empty-scene" in line]
     assert f"--out={empty_scene} --image-size 64 64" in render
     with_picture = [line for line in commands if f"--policy.background_image={empty_scene} " in line]
     assert [line.split(":")[0] for line in with_picture] == ["[reproduce] 2. train SAVi"]  # later ones load it
-    assert all(flag.split("=", 1)[1] in line for line in commands if "lerobot-train" in line)
-    assert not [line for line in planned_commands(tmp_path, "--rows", "no_world_model") if "empty" in line]
+    off = [
+        "--savi-flag=--policy.savi.static_slot_background=false",
+        "--savi-flag=--policy.savi.foreground_loss_weight=0",
+    ]
+    assert not [line for line in planned_commands(tmp_path, "--rows", "no_world_model", *off) if "empty" in line]
