@@ -30,22 +30,23 @@ VARIANTS = {
 }
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--rounds", type=int, default=5)
-    args = parser.parse_args()
+def seconds_per_step(variants: dict[str, dict], rounds: int, prepare=None) -> dict[str, list[float]]:
+    """Seconds per training step of configs/cpu/savi.json's SAVi with each variant's overrides, one thread,
+    interleaved rounds after a warm-up one; `prepare(model)` is called on each model once built."""
     torch.set_num_threads(1)
     sizes = json.loads(CONFIG.read_text())["policy"]["savi"]
     sizes["encoder_strides"] = tuple(sizes["encoder_strides"])
     models = {}
-    for name, overrides in VARIANTS.items():
+    for name, overrides in variants.items():
         model = SAVi(SAViConfig(**{**sizes, **overrides}))
+        if prepare is not None:
+            prepare(model)
         models[name] = model, torch.optim.Adam(model.parameters(), lr=1e-3)
     config = next(iter(models.values()))[0].config
     video = torch.rand(8, config.clip_len, 3, config.image_size, config.image_size) * 2 - 1
     positions = torch.rand(8, config.clip_len, config.num_conditioned_slots, 2)
     seconds = {name: [] for name in models}
-    for round_index in range(args.rounds + 1):  # round 0 warms up
+    for round_index in range(rounds + 1):  # round 0 warms up
         for name, (model, optimizer) in models.items():
             start = time.perf_counter()
             model(video, positions)["loss"].backward()
@@ -53,6 +54,14 @@ def main() -> None:
             optimizer.zero_grad()
             if round_index:
                 seconds[name].append(time.perf_counter() - start)
+    return seconds
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rounds", type=int, default=5)
+    args = parser.parse_args()
+    seconds = seconds_per_step(VARIANTS, args.rounds)
     reference = sum(next(iter(seconds.values()))) / args.rounds
     for name, times in seconds.items():
         mean = sum(times) / args.rounds
