@@ -56,10 +56,12 @@ reproduce: $(BENCH_STAMP)
 # The CPU recipe (benchmarks/RESULTS_cpu_recipe.md, Sessions 11-18): the whole pipeline from 2,000 demos collected
 # with action noise (reproduce_table1.py's defaults) to the 200-episode evaluation, with configs/cpu/, for the row
 # that succeeds on a CPU (no world model: the current slots + the instruction's queries over them). Measured at seen
-# 0.05 with SAVi's 6,000 steps: with today's configs/cpu/ (static background slot) 48.5 % in 119 minutes from a fresh
-# clone on an AMD EPYC, .venv included, another job beside it (recipe17); before the static slot 40.0 % in 101
-# minutes (recipe14); with SAVi's fine-tune 43.5 % in 134 minutes (recipe12), and
-# 54.0 % (recipe8, resumed across two sessions); RECIPE_SAVI_STEPS=3000 with the fine-tune: 97 minutes, 19.5 % (recipe7).
+# 0.05 with SAVi's 6,000 steps: with today's configs/cpu/ (the static slot draws the empty scene) 70.5 %, run stage by
+# stage, not timed as one command (recipe23); with session 21's (a learned static slot) 48.5 % in 119 minutes from a
+# fresh clone on an AMD EPYC, .venv included, another job beside it (recipe17); before the static slot 40.0 % in 101
+# minutes (recipe14); with SAVi's fine-tune 43.5 % in 134 minutes (recipe12), and 54.0 % (recipe8, resumed across two
+# sessions). Fewer SAVi steps: RECIPE_SAVI_STEPS=4000 with today's configs 46.5 % in 105.5 minutes (recipe24);
+# RECIPE_SAVI_STEPS=3000 with the fine-tune 19.5 % in 97 minutes (recipe7).
 # Its table: $(RECIPE_OUT)/RESULTS.md (`make recipe RECIPE_OUT=...` writes elsewhere; rerun to continue).
 RECIPE_OUT ?= outputs/recipe
 RECIPE_SAVI_STEPS ?= 6000
