@@ -61,7 +61,7 @@ reproduce: $(BENCH_STAMP)
 # fresh clone on an AMD EPYC, .venv included, another job beside it (recipe17); before the static slot 40.0 % in 101
 # minutes (recipe14); with SAVi's fine-tune 43.5 % in 134 minutes (recipe12), and 54.0 % (recipe8, resumed across two
 # sessions). Fewer SAVi steps: RECIPE_SAVI_STEPS=4000 with today's configs 46.5 % in 105.5 minutes (recipe24; 60.0 %
-# with the decoder's seed 2000: one decoder run's success spreads that much);
+# with the decoder's seed 2000, against 66.5 % for 6,000 steps with it);
 # RECIPE_SAVI_STEPS=3000 with the fine-tune 19.5 % in 97 minutes (recipe7).
 # Its table: $(RECIPE_OUT)/RESULTS.md (`make recipe RECIPE_OUT=...` writes elsewhere; rerun to continue).
 RECIPE_OUT ?= outputs/recipe
