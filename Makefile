@@ -69,8 +69,11 @@ RECIPE_SAVI_STEPS ?= 6000
 # SAVi's fine-tune on 8-frame clips (configs/cpu/savi_long_clips.json) took 24 of recipe12's 134 minutes for FG-ARI
 # 0.586 against the 6,000-step SAVi's 0.572 and 43.5 % against 40.0 % success (1 standard error): 0 skips it.
 RECIPE_FINE_TUNE_STEPS ?= 0
+# SAVi's steps with 2 torch threads on 2 cores: 1.13x faster than with 1 (benchmarks/RESULTS_cpu_recipe.md, Session
+# 27); the other stages keep TORCH_THREADS.
+RECIPE_SAVI_THREADS ?= 2
 RECIPE_FLAGS := --out $(RECIPE_OUT) --savi-steps $(RECIPE_SAVI_STEPS) --savi-long-clips-steps $(RECIPE_FINE_TUNE_STEPS) \
-	--rows no_world_model --columns seen_0.05
+	--savi-threads $(RECIPE_SAVI_THREADS) --rows no_world_model --columns seen_0.05
 recipe: $(STAMP)
 	HF_HUB_OFFLINE=1 $(KEEP_FREED_MEMORY) OMP_NUM_THREADS=$(TORCH_THREADS) $(PY) benchmarks/reproduce_table1.py $(RECIPE_FLAGS)
 

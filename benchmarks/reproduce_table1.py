@@ -162,14 +162,18 @@ class Experiment:
             with self.layout.ledger.open("a") as ledger:
                 ledger.write(json.dumps(entry) + "\n")
 
-    def train(self, run: str, title: str, config: Path | None, steps: int, *flags: str) -> None:
+    def train(self, run: str, title: str, config: Path | None, steps: int, *flags: str, threads: int | None = None):
+        """lerobot-train `run` to `steps`; `threads` (torch threads) None keeps this process's OMP_NUM_THREADS."""
         output = self.layout.train_dir(run)
         command = train_command(output, config, *flags, f"--steps={steps}", clear_unfinished=not self.dry_run)
+        if threads is not None:
+            command = ["env", f"OMP_NUM_THREADS={threads}", *command]
         self.run(run, title, final_checkpoint(output, steps), command, self.layout.log(run))
 
     def train_stage(self, run: str, title: str, stage: str, dataset: Path, repo_id: str, steps: int | None, *extra):
         """One of our stages from its configs/cpu/ config; `steps` None keeps the config's. Every stage gets the
-        --savi-flag values: a later stage refuses an earlier one's SAVi unless it repeats its architecture."""
+        --savi-flag values: a later stage refuses an earlier one's SAVi unless it repeats its architecture. SAVi's
+        runs get --savi-threads."""
         steps = steps or config_value(stage, "steps")
         log_freq = min(config_value(stage, "log_freq"), steps)  # at least one log line: the speed table reads it
         # Many more steps than the config's would write a checkpoint every few hundred steps: at most ~10 per run.
@@ -177,6 +181,7 @@ class Experiment:
         self.train(
             run, title, CONFIGS / f"{stage}.json", steps, *dataset_flags(dataset, repo_id), f"--log_freq={log_freq}",
             f"--save_freq={save_freq}", *extra, *self.args.savi_flag,
+            threads=self.args.savi_threads if stage.startswith("savi") else None,
         )  # fmt: skip
 
     # --- the steps ----------------------------------------------------------------------------------------------------
@@ -433,6 +438,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         default=None,
         help="default: configs/cpu/savi_long_clips.json's steps; 0 skips it (later steps use the first SAVi)",
     )
+    parser.add_argument(
+        "--savi-threads", type=int, default=None,
+        help="torch threads (OMP_NUM_THREADS) of SAVi's training and fine-tune only (default: this process's): "
+        "2 ran its lerobot-train steps 1.13x faster than 1 on 2 cores (benchmarks/RESULTS_cpu_recipe.md, "
+        "Session 27); the small decoder ran slower with 2 (Session 14), so the other stages keep this process's",
+    )  # fmt: skip
     parser.add_argument("--world-model-steps", type=int, default=None, help="default: the config's steps")
     parser.add_argument("--action-decoder-steps", type=int, default=None, help="default: the config's (each row)")
     parser.add_argument(
@@ -475,9 +486,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     for flag in args.decoder_flag:
         if not flag.startswith("--policy.") or "=" not in flag:
             parser.error(f"--decoder-flag takes a --policy.FIELD=VALUE flag, got {flag!r}")
-    for flag in ("demos", "savi_steps", "savi_long_clips_steps", "world_model_steps", "action_decoder_steps",
-                 "baseline_batch_size", "episodes", "eval_batch_size", "episode_length", "quality_episodes",
-                 "latency_calls"):  # fmt: skip
+    for flag in ("demos", "savi_steps", "savi_long_clips_steps", "savi_threads", "world_model_steps",
+                 "action_decoder_steps", "baseline_batch_size", "episodes", "eval_batch_size", "episode_length",
+                 "quality_episodes", "latency_calls"):  # fmt: skip
         value, least = getattr(args, flag), 0 if flag == "savi_long_clips_steps" else 1  # 0 skips the fine-tune
         if value is not None and value < least:
             parser.error(f"--{flag.replace('_', '-')} must be at least {least}, got {value}")

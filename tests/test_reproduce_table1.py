@@ -71,6 +71,16 @@ def test_no_fine_tune_steps_skip_the_fine_tune_and_every_later_step_takes_the_fi
     assert "--savi=" + str(tmp_path / "train" / "savi_long_clips" / "checkpoints" / "last") in extract
 
 
+def test_savi_threads_reach_savis_training_and_fine_tune_only(tmp_path):
+    commands = planned_commands(tmp_path, "--rows", "no_world_model", "--savi-threads", "2")
+    threaded = [line for line in commands if "env OMP_NUM_THREADS=2 " in line]
+    assert [line.split(":")[0] for line in threaded] == [
+        "[reproduce] 2. train SAVi",
+        "[reproduce] 2. fine-tune SAVi on longer clips",
+    ]
+    assert all("OMP_NUM_THREADS" not in line for line in planned_commands(tmp_path, "--rows", "no_world_model"))
+
+
 def test_negative_fine_tune_steps_are_refused_by_name(tmp_path):
     result = subprocess.run(
         [sys.executable, str(SCRIPT), f"--out={tmp_path}", "--dry-run", "--savi-long-clips-steps", "-1"],
