@@ -170,10 +170,13 @@ class Experiment:
             command = ["env", f"OMP_NUM_THREADS={threads}", *command]
         self.run(run, title, final_checkpoint(output, steps), command, self.layout.log(run))
 
-    def train_stage(self, run: str, title: str, stage: str, dataset: Path, repo_id: str, steps: int | None, *extra):
-        """One of our stages from its configs/cpu/ config; `steps` None keeps the config's. Every stage gets the
-        --savi-flag values: a later stage refuses an earlier one's SAVi unless it repeats its architecture. SAVi's
-        runs get --savi-threads."""
+    def train_stage(
+        self, run: str, title: str, stage: str, dataset: Path, repo_id: str, steps: int | None, *extra,
+        threads: int | None = None,
+    ):  # fmt: skip
+        """One of our stages from its configs/cpu/ config; `steps` None keeps the config's, `threads` None this
+        process's. Every stage gets the --savi-flag values: a later stage refuses an earlier one's SAVi unless it
+        repeats its architecture."""
         steps = steps or config_value(stage, "steps")
         log_freq = min(config_value(stage, "log_freq"), steps)  # at least one log line: the speed table reads it
         # Many more steps than the config's would write a checkpoint every few hundred steps: at most ~10 per run.
@@ -181,7 +184,7 @@ class Experiment:
         self.train(
             run, title, CONFIGS / f"{stage}.json", steps, *dataset_flags(dataset, repo_id), f"--log_freq={log_freq}",
             f"--save_freq={save_freq}", *extra, *self.args.savi_flag,
-            threads=self.args.savi_threads if stage.startswith("savi") else None,
+            threads=threads,
         )  # fmt: skip
 
     # --- the steps ----------------------------------------------------------------------------------------------------
@@ -198,14 +201,16 @@ class Experiment:
             self.run("empty_scene", "2. render the empty scene", empty_scene, empty_scene_command(empty_scene))
             background = [f"--policy.background_image={empty_scene}"]
         self.train_stage(
-            "savi", "2. train SAVi", "savi", self.layout.demos, DEMOS_REPO_ID, self.args.savi_steps, *background
-        )
+            "savi", "2. train SAVi", "savi", self.layout.demos, DEMOS_REPO_ID, self.args.savi_steps, *background,
+            threads=self.args.savi_threads,
+        )  # fmt: skip
         if not self.fine_tunes:
             print("[reproduce] 2. fine-tune SAVi on longer clips: skipped (--savi-long-clips-steps 0)")
             return
         self.train_stage(
             "savi_long_clips", "2. fine-tune SAVi on longer clips", "savi_long_clips", self.layout.demos,
             DEMOS_REPO_ID, self.args.savi_long_clips_steps, f"--policy.init_from={self.layout.checkpoint('savi')}",
+            threads=self.args.savi_threads,
         )  # fmt: skip
 
     def savi_quality(self) -> None:
