@@ -56,8 +56,9 @@ reproduce: $(BENCH_STAMP)
 # The CPU recipe (benchmarks/RESULTS_cpu_recipe.md, Sessions 11-18): the whole pipeline from 2,000 demos collected
 # with action noise (reproduce_table1.py's defaults) to the 200-episode evaluation, with configs/cpu/, for the row
 # that succeeds on a CPU (no world model: the current slots + the instruction's queries over them). Measured at seen
-# 0.05 with SAVi's 6,000 steps: with today's configs/cpu/ (the static slot draws the empty scene) 70.5 %, run stage by
-# stage, not timed as one command (recipe23); with session 21's (a learned static slot) 48.5 % in 119 minutes from a
+# 0.05 with SAVi's 6,000 steps: with today's configs/cpu/ (the static slot draws the empty scene) 52.0 % in 102 minutes
+# from a fresh clone, .venv included, on a quiet host (recipe28), 70.5 % run stage by stage with a 1-thread SAVi
+# (recipe23); with session 21's (a learned static slot) 48.5 % in 119 minutes from a
 # fresh clone on an AMD EPYC, .venv included, another job beside it (recipe17); before the static slot 40.0 % in 101
 # minutes (recipe14); with SAVi's fine-tune 43.5 % in 134 minutes (recipe12), and 54.0 % (recipe8, resumed across two
 # sessions). Fewer SAVi steps: RECIPE_SAVI_STEPS=4000 with today's configs 46.5 % in 105.5 minutes (recipe24; 60.0 %
