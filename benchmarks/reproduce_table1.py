@@ -20,8 +20,8 @@
     10. <out>/RESULTS.md and <out>/success_vs_threshold.png (benchmarks/table1_report.py; rewritten after every
         evaluation, so the table fills in while the run goes on)
 
-With --baseline-minutes and only baseline rows (`--rows act diffusion`), steps 2-6 are skipped: the baselines need
-only the demos.
+With --baseline-minutes (or --baseline-steps) and only baseline rows (`--rows act diffusion`), steps 2-6 are
+skipped: the baselines need only the demos.
 
 Everything goes under --out. A step whose result exists is skipped, an interrupted lerobot-train continues from its
 last checkpoint, so rerunning the same command continues an interrupted experiment. `steps.jsonl` records every
@@ -246,7 +246,7 @@ class Experiment:
 
     def decoder_rows(self) -> list[str]:
         """Ours first, also when its row is not asked for but a baseline's budget needs its wall time."""
-        budget_needs_ours = self.args.baseline_minutes is None and set(self.args.rows) & set(BASELINE_ROWS)
+        budget_needs_ours = budget_needs_our_training(self.args)
         return [row for row in ACTION_DECODER_FLAGS if row in self.args.rows or (row == "ours" and budget_needs_ours)]
 
     def decoder_flags(self, row: str) -> list[str]:
@@ -293,6 +293,9 @@ class Experiment:
     def baseline_steps(self, row: str) -> int | None:
         """Steps that fill the budget at the speed a short probe run measured; fixed once written (a rerun keeps it)."""
         plan_path = self.layout.baseline_plan(row)
+        given = self.args.baseline_steps.get(row)
+        if given is not None:
+            return self.given_baseline_steps(row, plan_path, given)
         if not plan_path.exists():
             budget_s, budget_from = self.baseline_budget()
             probe, steps = f"probe_{row}", self.args.probe_steps
@@ -308,6 +311,21 @@ class Experiment:
                 return None
             self.write_baseline_plan(row, plan_path, budget_s, budget_from, log)
         return read_json(plan_path)["steps"]
+
+    def given_baseline_steps(self, row: str, plan_path: Path, steps: int) -> int:
+        """--baseline-steps: an earlier run's plan repeated (on another machine, where its checkpoints are not), no
+        probe; an existing plan for other steps is refused, since its checkpoints would continue the wrong run."""
+        plan = read_json(plan_path)
+        if plan is not None and plan["steps"] != steps:
+            raise RuntimeError(
+                f"{plan_path} plans {plan['steps']} steps for {row}, --baseline-steps gives {steps}: "
+                "drop the flag to continue that run, or give another --out"
+            )
+        if plan is None and not self.dry_run:
+            plan = {"steps": steps, "budget_from": "--baseline-steps", "flags": self.baseline_flags(row, steps)}
+            plan_path.parent.mkdir(parents=True, exist_ok=True)
+            plan_path.write_text(json.dumps(plan, indent=2) + "\n")
+        return steps
 
     def baseline_budget(self) -> tuple[float, str]:
         if self.args.baseline_minutes is not None:
@@ -455,6 +473,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--baseline-minutes", type=float, default=None,
         help="training time of DP and ACT each (default: the measured wall time of SAVi + world model + ours)",
     )  # fmt: skip
+    parser.add_argument(
+        "--baseline-steps", action="append", default=[], metavar="ROW=STEPS",
+        help="train that baseline for STEPS steps instead of probing, e.g. diffusion=1521: repeats an earlier run's "
+        "plan (its report gives the steps) where its checkpoints are not, such as a new machine (repeatable)",
+    )  # fmt: skip
     parser.add_argument("--baseline-batch-size", type=int, default=8, help="DP and ACT batch size (LeRobot's default)")
     parser.add_argument("--probe-steps", type=int, default=10, help="steps of the probe that times DP and ACT")
     parser.add_argument("--episodes", type=int, default=200, help="evaluation episodes per cell (the paper's 200)")
@@ -501,6 +524,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error(f"--probe-steps must be at least 2 (its first step is left out), got {args.probe_steps}")
     if not args.action_noise >= 0:
         parser.error(f"--action-noise must be >= 0, got {args.action_noise}")
+    args.baseline_steps = parse_baseline_steps(parser, args.baseline_steps)
     if args.baseline_minutes is not None and args.baseline_minutes <= 0:
         parser.error(f"--baseline-minutes must be positive, got {args.baseline_minutes}")
     if "diffusion" in args.rows and importlib.util.find_spec("diffusers") is None:
@@ -511,6 +535,24 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return args
 
 
+def parse_baseline_steps(parser: argparse.ArgumentParser, values: list[str]) -> dict[str, int]:
+    steps = {}
+    for value in values:
+        row, _, count = value.partition("=")
+        if row not in BASELINE_ROWS or not count.isdigit() or int(count) < 1:
+            rows = list(BASELINE_ROWS)
+            parser.error(f"--baseline-steps takes ROW=STEPS with ROW in {rows} and STEPS >= 1, got {value!r}")
+        steps[row] = int(count)
+    return steps
+
+
+def budget_needs_our_training(args: argparse.Namespace) -> bool:
+    """Whether a baseline row's steps come from a budget of our training's wall time: none given by minutes or
+    steps."""
+    probed = [row for row in args.rows if row in BASELINE_ROWS and row not in args.baseline_steps]
+    return args.baseline_minutes is None and bool(probed)
+
+
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     experiment = Experiment(args)
@@ -518,8 +560,8 @@ def main(argv: list[str] | None = None) -> None:
         experiment.train_savi, experiment.savi_quality, experiment.extract_slots, experiment.train_world_model,
         experiment.train_action_decoders,
     )  # fmt: skip
-    # The baselines need only the demos: with a budget given and no row of ours asked for, our stages are skipped.
-    if args.baseline_minutes is not None and set(args.rows) <= set(BASELINE_ROWS):
+    # The baselines need only the demos: with their budget or steps given and no row of ours, our stages are skipped.
+    if not budget_needs_our_training(args) and set(args.rows) <= set(BASELINE_ROWS):
         ours = ()
     steps = (
         experiment.collect_demos, *ours, experiment.train_baselines, experiment.measure_latency, experiment.evaluate,

@@ -380,6 +380,12 @@ def setup_section(layout: Layout, settings: dict) -> list[str]:
         if plan is None:
             lines.append(f"- {ROWS[row]}: not trained.")
             continue
+        if plan["budget_from"] == "--baseline-steps":
+            lines.append(
+                f"- {ROWS[row]}: {plan['steps']} steps, given by --baseline-steps (an earlier run's plan, no probe "
+                f"here). Flags: `{' '.join(plan['flags'])}`."
+            )
+            continue
         lines.append(
             f"- {ROWS[row]}: {plan['steps']} steps = a budget of {plan['budget_s']:.0f} s ({plan['budget_from']}) "
             f"minus the probe's start-up {plan['probe_startup_s']:.0f} s, at {plan['probe_step_s']:.3f} s/step "

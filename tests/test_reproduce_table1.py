@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 SCRIPT = Path(__file__).parents[1] / "benchmarks" / "reproduce_table1.py"
 
 
@@ -115,3 +117,33 @@ def test_the_recipes_static_slot_background_renders_the_empty_scene_for_the_firs
         "--savi-flag=--policy.savi.foreground_loss_weight=0",
     ]
     assert not [line for line in planned_commands(tmp_path, "--rows", "no_world_model", *off) if "empty" in line]
+
+
+def test_given_baseline_steps_train_without_a_probe_or_our_stages(tmp_path):
+    # A new machine has no checkpoints of an earlier run: --baseline-steps repeats its plan.
+    commands = planned_commands(tmp_path, "--rows", "act", "--baseline-steps", "act=300")
+    assert not [line for line in commands if "probe" in line or "train SAVi" in line]
+    (train,) = [line for line in commands if "7. train ACT" in line]
+    assert "--steps=300" in train and "--save_freq=100 " in train
+
+
+def test_baseline_steps_that_contradict_an_existing_plan_are_refused_naming_the_file(tmp_path):
+    plan = tmp_path / "baselines" / "act_steps.json"
+    plan.parent.mkdir()
+    plan.write_text('{"steps": 100, "budget_from": "--baseline-minutes", "flags": []}\n')
+    flags = ["--dry-run", "--rows", "act", "--baseline-steps", "act=300"]
+    result = subprocess.run([sys.executable, str(SCRIPT), f"--out={tmp_path}", *flags], capture_output=True, text=True)
+    assert result.returncode == 1
+    assert f"{plan} plans 100 steps for act, --baseline-steps gives 300" in result.stderr
+
+
+def test_malformed_baseline_steps_are_refused_by_flag(tmp_path, monkeypatch, capsys):
+    monkeypatch.syspath_prepend(str(SCRIPT.parent))
+    from reproduce_table1 import parse_args
+
+    for value in ("act=0", "sac=100", "act"):
+        with pytest.raises(SystemExit) as exit_info:
+            parse_args([f"--out={tmp_path}", "--baseline-steps", value])
+        assert exit_info.value.code == 2
+        expected = f"--baseline-steps takes ROW=STEPS with ROW in ['diffusion', 'act'] and STEPS >= 1, got {value!r}"
+        assert expected in capsys.readouterr().err
