@@ -114,6 +114,12 @@ BASELINE_CHECKPOINTS = 3
 OUR_TRAINING = ("savi", "savi_long_clips", "world_model", "imagine", "ours")
 
 
+def write_plan(plan_path: Path, plan: dict) -> None:
+    """A baseline's plan, outside its train_dir (which a retry clears): probed or given, it fixes the steps."""
+    plan_path.parent.mkdir(parents=True, exist_ok=True)
+    plan_path.write_text(json.dumps(plan, indent=2) + "\n")
+
+
 def now() -> str:
     return datetime.datetime.now().isoformat(timespec="seconds")
 
@@ -322,9 +328,9 @@ class Experiment:
                 "drop the flag to continue that run, or give another --out"
             )
         if plan is None and not self.dry_run:
-            plan = {"steps": steps, "budget_from": "--baseline-steps", "flags": self.baseline_flags(row, steps)}
-            plan_path.parent.mkdir(parents=True, exist_ok=True)
-            plan_path.write_text(json.dumps(plan, indent=2) + "\n")
+            write_plan(
+                plan_path, {"steps": steps, "budget_from": "--baseline-steps", "flags": self.baseline_flags(row, steps)}
+            )
         return steps
 
     def baseline_budget(self) -> tuple[float, str]:
@@ -355,8 +361,7 @@ class Experiment:
             "probe_logged_steps": len(step_seconds) - 1, "probe_step_s": per_step, "probe_startup_s": startup,
             "flags": self.baseline_flags(row, steps),
         }  # fmt: skip
-        plan_path.parent.mkdir(parents=True, exist_ok=True)
-        plan_path.write_text(json.dumps(plan, indent=2) + "\n")
+        write_plan(plan_path, plan)
         print(f"[reproduce] 7. {ROWS[row]}: {steps} steps ({budget_s:.0f} s budget, {per_step:.3f} s/step)")
 
     def measure_latency(self) -> None:
