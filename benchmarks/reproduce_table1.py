@@ -62,7 +62,9 @@ from table1_report import (
 from lerobot_slotwm.demo import (
     BIN,
     CONFIGS,
+    RECIPE_DECODER_FLAGS,
     collect_command,
+    config_value,
     dataset_flags,
     draws_the_empty_scene,
     empty_scene_command,
@@ -80,7 +82,7 @@ BENCHMARKS = Path(__file__).resolve().parent
 # The action decoder's rows: flags on top of configs/cpu/action_decoder.json (ActionDecoderConfig's fields).
 ACTION_DECODER_FLAGS = {
     "ours": ["--policy.action_decoder.num_future=10"],
-    "no_world_model": ["--policy.action_decoder.num_future=0", "--policy.action_decoder.use_instruction=true"],
+    "no_world_model": RECIPE_DECODER_FLAGS,
     "future_1": ["--policy.action_decoder.num_future=1"],
     "future_5": ["--policy.action_decoder.num_future=5"],
 }  # fmt: skip
@@ -122,10 +124,6 @@ def write_plan(plan_path: Path, plan: dict) -> None:
 
 def now() -> str:
     return datetime.datetime.now().isoformat(timespec="seconds")
-
-
-def config_value(stage: str, key: str):
-    return json.loads((CONFIGS / f"{stage}.json").read_text())[key]
 
 
 def final_checkpoint(output: Path, steps: int) -> Path:

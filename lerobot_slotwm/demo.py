@@ -2,10 +2,10 @@
 
 1. the scripted oracle on every task family (success table), 2. oracle demos -> LeRobotDataset, 3. the empty scene
 its static slot draws (`slotwm-data empty-scene`), SAVi with lerobot-train, 4. extract-slots, 5. the world model,
-then `imagine` (its rollouts stored), 6. the action decoder, 7. lerobot-eval in the simulator.
+6. the action decoder, 7. lerobot-eval in the simulator.
 Everything goes to `outputs/demo/` (or --out); a step whose result exists is skipped, so an interrupted demo
-continues where it stopped. The sizes are configs/cpu/'s with few steps: the success rate it prints is real, but
-this is a smoke run of the pipeline, not the recipe (that is `configs/cpu/` with its full step counts).
+continues where it stopped. The sizes are configs/cpu/'s with fewer demos and steps than the recipe's; the decoder
+is the recipe's (RECIPE_DECODER_FLAGS), so the success rate it prints is a small version of the recipe's.
 
 The command builders and `run_step` are shared with benchmarks/reproduce_table1.py (the full experiment).
 """
@@ -26,6 +26,9 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "cpu"
 BIN = Path(sys.executable).parent
 IMAGE_SIZE = 64
 STATIC_SLOT_BACKGROUND_FLAG = "--policy.savi.static_slot_background="
+# The CPU recipe's action decoder: the current slots and the instruction, no future step. On a CPU the world model's
+# rollouts made every decoder that reads them worse (README, Table 1), so the demo trains this one, on the slots.
+RECIPE_DECODER_FLAGS = ["--policy.action_decoder.num_future=0", "--policy.action_decoder.use_instruction=true"]
 
 
 def run_step(name: str, done: Path, command: list[str], log: Path | None = None, tag: str = "demo") -> None:
@@ -89,6 +92,11 @@ def collect_command(root: Path, repo_id: str, episodes: int, action_noise: float
     ]  # fmt: skip
 
 
+def config_value(stage: str, key: str):
+    """A top-level field of configs/cpu/<stage>.json."""
+    return json.loads((CONFIGS / f"{stage}.json").read_text())[key]
+
+
 def draws_the_empty_scene(savi_flags: list[str]) -> bool:
     """Whether configs/cpu/savi.json's SAVi, with these --policy.savi flags on top (the last one wins), has its static
     slot draw the empty scene (`savi.static_slot_background`): its training then needs the picture."""
@@ -135,11 +143,14 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("outputs/demo"))
     parser.add_argument("--oracle-episodes", type=int, default=10, help="Oracle episodes per task family.")
-    parser.add_argument("--demos", type=int, default=40, help="Oracle block2block demos to train on.")
-    parser.add_argument("--savi-steps", type=int, default=60)
-    parser.add_argument("--world-model-steps", type=int, default=200)
-    parser.add_argument("--action-decoder-steps", type=int, default=200)
-    parser.add_argument("--eval-episodes", type=int, default=10)
+    # Defaults measured to fit 20 minutes on 2 CPU cores (benchmarks/RESULTS_cpu_recipe.md, Session 31): SAVi's
+    # steps buy the most success (0 / 5 / 10 / 15 % of 20 episodes at 500 / 1,000 / 1,200 / 1,500 steps); the decoder
+    # reads no rollout, so the world model's few steps only show that its stage trains.
+    parser.add_argument("--demos", type=int, default=300, help="Oracle block2block demos to train on.")
+    parser.add_argument("--savi-steps", type=int, default=1500)
+    parser.add_argument("--world-model-steps", type=int, default=30)
+    parser.add_argument("--action-decoder-steps", type=int, default=2000)
+    parser.add_argument("--eval-episodes", type=int, default=20)
     args = parser.parse_args(argv)
     out = args.out
 
@@ -173,24 +184,21 @@ def main(argv: list[str] | None = None) -> None:
     run_step("5. train the world model", world_model, train(
         "world_model", slots, "local/demo_slots", args.world_model_steps, f"--policy.init_from={savi}"
     ))  # fmt: skip
-    imagined = out / "data" / "imagined"
-    run_step("5. store its rollouts", imagined, imagine_command(
-        world_model, slots, "local/demo_slots", imagined, "local/demo_imagined"
-    ))  # fmt: skip
     policy = out / "action_decoder" / "checkpoints" / "last" / "pretrained_model"
     run_step("6. train the action decoder", policy, train(
-        "action_decoder", imagined, "local/demo_imagined", args.action_decoder_steps,
-        f"--policy.init_from={world_model}",
+        "action_decoder", slots, "local/demo_slots", args.action_decoder_steps,
+        f"--policy.init_from={world_model}", *RECIPE_DECODER_FLAGS,
     ))  # fmt: skip
     eval_dir = out / "eval"
     run_step("7. lerobot-eval", eval_dir / "eval_info.json", eval_command(
         policy, eval_dir, args.eval_episodes, 2, "--env.task=block2block", "--env.blocks=4"
     ))  # fmt: skip
     overall = json.loads((eval_dir / "eval_info.json").read_text())["overall"]
+    recipe_steps = "/".join(str(config_value(stage, "steps")) for stage in ("savi", "world_model", "action_decoder"))
     print(
         f"[demo] slotwm on block2block, 4 blocks: {overall['pc_success']:.1f}% success at 0.05 over "
         f"{overall['n_episodes']} episodes ({args.savi_steps}/{args.world_model_steps}/{args.action_decoder_steps} "
-        f"training steps: a smoke run, not the recipe)"
+        f"training steps on {args.demos} demos; configs/cpu/'s are {recipe_steps})"
     )
 
 
