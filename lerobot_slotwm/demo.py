@@ -143,11 +143,12 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("outputs/demo"))
     parser.add_argument("--oracle-episodes", type=int, default=10, help="Oracle episodes per task family.")
-    # Defaults measured to fit 20 minutes on 2 CPU cores (benchmarks/RESULTS_cpu_recipe.md, Session 31): SAVi's
-    # steps buy the most success (0 / 5 / 10 / 15 % of 20 episodes at 500 / 1,000 / 1,200 / 1,500 steps); the decoder
-    # reads no rollout, so the world model's few steps only show that its stage trains.
+    # Chosen to fit 20 minutes on 2 CPU cores (benchmarks/RESULTS_cpu_recipe.md, Session 31): in its trials SAVi's
+    # steps bought the most success (of 20 episodes: 0 % at 500 steps on 1,000 demos, 5 % at 1,000 on 500, 10 % at
+    # 1,200 and 5-15 % at 1,500 on 300, which took 29 minutes on a slowed host); the decoder reads no rollout, so the
+    # world model's few steps only show that its stage trains.
     parser.add_argument("--demos", type=int, default=300, help="Oracle block2block demos to train on.")
-    parser.add_argument("--savi-steps", type=int, default=1500)
+    parser.add_argument("--savi-steps", type=int, default=1200)
     parser.add_argument("--world-model-steps", type=int, default=30)
     parser.add_argument("--action-decoder-steps", type=int, default=2000)
     parser.add_argument("--eval-episodes", type=int, default=20)
