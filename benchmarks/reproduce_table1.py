@@ -70,7 +70,6 @@ from lerobot_slotwm.demo import (
     empty_scene_command,
     eval_command,
     extract_slots_command,
-    imagine_command,
     run_step,
     train_command,
 )
@@ -124,6 +123,14 @@ def write_plan(plan_path: Path, plan: dict) -> None:
 
 def now() -> str:
     return datetime.datetime.now().isoformat(timespec="seconds")
+
+
+def imagine_command(world_model: Path, slots: Path, slots_repo_id: str, imagined: Path, imagined_repo_id: str):
+    """The world model's rollout from every frame, stored once so the action decoder need not roll out each step."""
+    return [
+        str(BIN / "slotwm-data"), "imagine", f"--world-model={world_model}", f"--dataset-repo-id={slots_repo_id}",
+        f"--dataset-root={slots}", f"--repo-id={imagined_repo_id}", f"--root={imagined}", "--resume",
+    ]  # fmt: skip
 
 
 def final_checkpoint(output: Path, steps: int) -> Path:

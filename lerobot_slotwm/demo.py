@@ -118,14 +118,6 @@ def extract_slots_command(savi: Path, demos: Path, demos_repo_id: str, slots: Pa
     ]  # fmt: skip
 
 
-def imagine_command(world_model: Path, slots: Path, slots_repo_id: str, imagined: Path, imagined_repo_id: str):
-    """The world model's rollout from every frame, stored once so the action decoder need not roll out each step."""
-    return [
-        str(BIN / "slotwm-data"), "imagine", f"--world-model={world_model}", f"--dataset-repo-id={slots_repo_id}",
-        f"--dataset-root={slots}", f"--repo-id={imagined_repo_id}", f"--root={imagined}", "--resume",
-    ]  # fmt: skip
-
-
 def eval_command(
     policy: Path, output: Path, episodes: int, batch_size: int, *env_flags: str, async_envs: bool = False
 ) -> list[str]:
