@@ -37,8 +37,11 @@ def test_positions_count_backwards_from_the_newest_frame():
     assert torch.allclose(temporal_position_encoding(5, 8)[-3:], encoding)
 
 
-def test_equivariant_to_permuting_the_slots():
-    model = tiny_model()
+@pytest.mark.parametrize("residual", [False, True])
+def test_equivariant_to_permuting_the_slots(residual):
+    model = tiny_model(residual=residual)
+    if residual:  # its output layer starts at zero: give it weights, or the test compares copies of the input
+        torch.nn.init.normal_(model.slot_out.weight)
     history, text = inputs()
     permutation = torch.tensor([2, 0, 3, 1])
     with torch.no_grad():
@@ -114,9 +117,19 @@ def test_bad_inputs_are_clear_errors():
         WorldModelConfig(d_model=30, num_heads=4)
 
 
-def test_slot_loss_falls_when_overfitting_a_tiny_batch():
+def test_untrained_residual_model_copies_the_newest_slots():
+    model = tiny_model(residual=True)
+    history, text = inputs()
+    with torch.no_grad():
+        rolled = model.rollout(history, text, steps=3)
+    assert torch.equal(rolled, history[:, -1:].expand(-1, 3, -1, -1))
+    assert not torch.allclose(tiny_model()(history, text), history[:, -1], atol=1e-2)
+
+
+@pytest.mark.parametrize("residual", [False, True])
+def test_slot_loss_falls_when_overfitting_a_tiny_batch(residual):
     """Slots that move at a constant velocity: the future is a function of the history."""
-    model = tiny_model().train()
+    model = tiny_model(residual=residual).train()
     generator = torch.Generator().manual_seed(5)
     start, velocity = (
         torch.randn(2, 1, 4, SLOT_DIM, generator=generator),

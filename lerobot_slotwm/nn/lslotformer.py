@@ -38,6 +38,10 @@ class WorldModelConfig:
     # need not say in their content which object they hold; the index then tells the model which slot
     # is the block the instruction names.
     slot_identity: bool = False
+    # Predict each slot's change from the newest frame instead of the slot itself. Off in the paper. Most slots
+    # barely move from one frame to the next, so a model that starts as "copy the last slots" (its output layer
+    # starts at zero) only has to learn the motion, where an absolute prediction must first relearn the slots.
+    residual: bool = False
 
     def __post_init__(self):
         for name in ("history", "rollout", "d_model", "num_layers", "num_heads", "ff_dim"):
@@ -90,6 +94,9 @@ class LSlotFormer(nn.Module):
         )
         self.transformer = nn.TransformerDecoder(layer, config.num_layers, norm=nn.LayerNorm(config.d_model))
         self.slot_out = nn.Linear(config.d_model, slot_dim)
+        if config.residual:  # untrained, it predicts that nothing changes
+            nn.init.zeros_(self.slot_out.weight)
+            nn.init.zeros_(self.slot_out.bias)
 
     def forward(self, history: Tensor, text: Tensor) -> Tensor:
         """history (B, T, K, D), text (B, Dt) -> next slots (B, K, D)."""
@@ -101,8 +108,8 @@ class LSlotFormer(nn.Module):
             tokens = tokens + self.slot_embedding[None, None]
         tokens = tokens.reshape(batch_size, num_frames * num_slots, self.config.d_model)
         context = self.text_in(text)[:, None, :]
-        output = self.transformer(tokens, context)
-        return self.slot_out(output[:, -num_slots:])
+        output = self.slot_out(self.transformer(tokens, context)[:, -num_slots:])
+        return history[:, -1] + output if self.config.residual else output
 
     def rollout(self, history: Tensor, text: Tensor, steps: int | None = None) -> Tensor:
         """Predict `steps` (default config.rollout) frames -> (B, steps, K, D).
