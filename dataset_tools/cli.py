@@ -9,6 +9,7 @@ import logging
 import sys
 
 from . import collect, convert, empty_scene, extract_slots, imagine
+from .writer import OutputInUseError
 
 COMMAND_MODULES = (convert, collect, empty_scene, extract_slots, imagine)
 
@@ -31,6 +32,7 @@ def main(argv: list[str] | None = None) -> int:
         ValueError,
         FileExistsError,
         FileNotFoundError,
+        OutputInUseError,
     ) as e:  # bad input: the message says what and where
         print(f"slotwm-data {args.command}: error: {e}", file=sys.stderr)
         return 1

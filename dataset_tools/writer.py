@@ -14,8 +14,13 @@ How resuming works (LeRobot 0.6.1 can re-open a finalized dataset to append epis
   files created after it, restore the three metadata files, and `LeRobotDataset.resume` from there.
 An interrupted run therefore loses at most the episodes since its last checkpoint. A run that fails on
 bad input removes its work folder: the same input would fail again, and nothing half-written remains.
+
+One writer at a time: a run holds an exclusive lock on `<parent>/.<name>.partial.lock` while it writes, so a
+second run on the same output (a restart while the first is still dying) is refused instead of the two mixing
+their files. The operating system drops the lock when its process dies, so a killed run leaves no stale lock.
 """
 
+import fcntl
 import json
 import logging
 import os
@@ -57,6 +62,46 @@ def work_folder(root: Path) -> Path:
     return root.parent / f".{root.name}.partial"
 
 
+class OutputInUseError(RuntimeError):
+    """Another run is writing the same output right now."""
+
+
+class _WriterLock:
+    """An exclusive, non-blocking flock on a file beside the work folder, removed when released."""
+
+    def __init__(self, work: Path):
+        self.work = work
+        self.path = work.with_name(work.name + ".lock")
+        self._fd: int | None = None
+
+    def acquire(self) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                raise OutputInUseError(
+                    f"{self.work}: another run is writing this output right now (it holds {self.path}); "
+                    "wait for it to end or stop it, then rerun with --resume."
+                ) from None
+            try:
+                if os.stat(self.path).st_ino == os.fstat(fd).st_ino:
+                    self._fd = fd
+                    return
+            except FileNotFoundError:
+                pass
+            os.close(fd)  # the previous holder removed the file between our open and our lock: lock the new one
+
+    def release(self) -> None:
+        if self._fd is None:
+            return
+        self.path.unlink(missing_ok=True)  # before unlocking, so no one locks a file that is about to vanish
+        os.close(self._fd)
+        self._fd = None
+
+
 class ResumableDatasetWriter:
     """Writes one or more LeRobot datasets (say "train" and "validation") from one pass over a source.
 
@@ -94,6 +139,7 @@ class ResumableDatasetWriter:
         self._checkpoint_index = 0
         self._episodes_since_checkpoint = 0
         self._while_writing = ExitStack()
+        self._lock = _WriterLock(self.work)
 
     # -- where things live -------------------------------------------------------------------------
 
@@ -106,6 +152,15 @@ class ResumableDatasetWriter:
     # -- opening -----------------------------------------------------------------------------------
 
     def __enter__(self) -> "ResumableDatasetWriter":
+        self._lock.acquire()
+        try:
+            self._open()
+        except BaseException:
+            self._lock.release()
+            raise
+        return self
+
+    def _open(self) -> None:
         for target in self.outputs.values():
             if target.root.exists():
                 raise FileExistsError(
@@ -128,7 +183,6 @@ class ResumableDatasetWriter:
             for name in self.outputs:
                 self._datasets[name] = self._create(name)
         self._while_writing.enter_context(episodes_embedded_at_once())
-        return self
 
     def _create(self, name: str) -> "LeRobotDataset":
         return _lerobot_dataset_class().create(
@@ -250,8 +304,11 @@ class ResumableDatasetWriter:
     # -- closing -----------------------------------------------------------------------------------
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        with self._while_writing:
-            self._close(exc_type)
+        try:
+            with self._while_writing:
+                self._close(exc_type)
+        finally:
+            self._lock.release()
 
     def _close(self, exc_type) -> None:
         if exc_type is None:

@@ -167,6 +167,30 @@ def test_interrupted_collection_resumes(tmp_path, monkeypatch):
     assert seeds == [0, 1, 2, 3]
 
 
+def test_a_second_run_on_the_same_output_is_refused_while_the_first_writes(tmp_path, monkeypatch):
+    root = tmp_path / "busy"
+    settings = dict(image_size=SIZE, max_steps=2, keep_failures=True, workers=0, use_videos=False)
+    original_add = writer_module.ResumableDatasetWriter.add_episode
+    refusals = []
+
+    def add_after_a_second_run_tried(self, name, frames):
+        if not refusals:  # the first run is writing now: a restart of the same command must not join in
+            with pytest.raises(writer_module.OutputInUseError, match=r"\.busy\.partial: another run is writing") as e:
+                collect(OutputTarget("test/oracle", root), episodes=2, resume=True, **settings)
+            refusals.append(e.value)
+        original_add(self, name, frames)
+
+    monkeypatch.setattr(writer_module.ResumableDatasetWriter, "add_episode", add_after_a_second_run_tried)
+    assert collect(OutputTarget("test/oracle", root), episodes=2, **settings) == {"episodes": 2, "attempts": 2}
+    assert len(refusals) == 1
+    assert load(root).meta.total_episodes == 2  # the refused run did not touch the first one's work
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["busy"]  # no lock file or work folder left behind
+    monkeypatch.setattr(writer_module.ResumableDatasetWriter, "add_episode", original_add)
+    with pytest.raises(ValueError, match="no episode was written"):  # a failed run releases the lock too
+        collect(OutputTarget("test/oracle", tmp_path / "failed"), episodes=1, image_size=SIZE, max_steps=1, workers=0)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["busy"]
+
+
 def test_bad_flags_are_refused_with_the_valid_values(tmp_path, capsys):
     with pytest.raises(ValueError, match=r"--task 'block2nowhere' is not a task family; valid: block2block, "):
         collect(OutputTarget("t/x", tmp_path / "a"), task="block2nowhere")
