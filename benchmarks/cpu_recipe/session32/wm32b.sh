@@ -15,7 +15,7 @@ if [ ! -d $O/train/$ROW/checkpoints/010000/pretrained_model ]; then
   time $B/lerobot-train --config_path=/tmp/ci/configs/cpu/action_decoder.json --output_dir=$O/train/$ROW \
     --dataset.repo_id=local/wm32_imagined --dataset.root=$O/data/imagined --log_freq=50 --save_freq=1000 \
     --policy.init_from=$WM --policy.action_decoder.num_future=$NUM_FUTURE --policy.world_model.residual=true \
-    --steps=10000
+    --steps=10000 $DECODER_FLAGS
 fi
 date
 [ -f $O/eval/$ROW/seen_0.05/eval_info.json ] || time $B/lerobot-eval \

@@ -1,25 +1,9 @@
 #!/bin/bash
 # Session 33: a future-step decoder that also reads the instruction token (use_instruction=true, the no-world-model
-# row's one extra input) on session 32's residual world model's stored rollouts (outputs/wm32), then lerobot-eval.
+# row's one extra input) on session 32's residual world model's stored rollouts (outputs/wm32): session 32's
+# wm32b.sh (decoder, then lerobot-eval at seen 0.05) with that flag and a training seed.
 # Env: ROW (folder name), NUM_FUTURE, EPISODES (default 200), SEED (decoder's training seed, default lerobot's).
 set -e
-R=/work/main/outputs/recipe32 O=/work/main/outputs/wm32 B=/tmp/ci/.venv/bin
-export HF_HUB_OFFLINE=1 MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=17179869184 OMP_NUM_THREADS=1 OMP_WAIT_POLICY=PASSIVE
-WM=$O/train/world_model_residual/checkpoints/last/pretrained_model
-ROW=${ROW:?set ROW} NUM_FUTURE=${NUM_FUTURE:?set NUM_FUTURE}
-SEED_FLAG=${SEED:+--seed=$SEED}
-date
-if [ ! -d $O/train/$ROW/checkpoints/010000/pretrained_model ]; then
-  rm -rf $O/train/$ROW
-  time $B/lerobot-train --config_path=/tmp/ci/configs/cpu/action_decoder.json --output_dir=$O/train/$ROW \
-    --dataset.repo_id=local/wm32_imagined --dataset.root=$O/data/imagined --log_freq=50 --save_freq=1000 \
-    --policy.init_from=$WM --policy.action_decoder.num_future=$NUM_FUTURE --policy.world_model.residual=true \
-    --policy.action_decoder.use_instruction=true --steps=10000 $SEED_FLAG
-fi
-date
-[ -f $O/eval/$ROW/seen_0.05/eval_info.json ] || time $B/lerobot-eval \
-  --policy.path=$O/train/$ROW/checkpoints/last/pretrained_model --env.type=language_table \
-  --env.observation_height=64 --env.observation_width=64 --env.task=block2block --env.blocks=4 \
-  --env.success_threshold=0.05 --env.episode_length=200 --seed=1000000 --eval.n_episodes=${EPISODES:-200} \
-  --eval.batch_size=10 --eval.use_async_envs=true --output_dir=$O/eval/$ROW/seen_0.05
-date
+ROW=${ROW:?set ROW} NUM_FUTURE=${NUM_FUTURE:?set NUM_FUTURE} \
+  DECODER_FLAGS="--policy.action_decoder.use_instruction=true${SEED:+ --seed=$SEED}" \
+  bash "$(dirname "$0")/../session32/wm32b.sh"
