@@ -33,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
         FileExistsError,
         FileNotFoundError,
         OutputInUseError,
-    ) as e:  # bad input: the message says what and where
+    ) as e:  # bad input or a busy output: the message says what and where
         print(f"slotwm-data {args.command}: error: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
