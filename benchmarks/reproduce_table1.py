@@ -78,7 +78,8 @@ DEMOS_REPO_ID, SLOTS_REPO_ID = "local/reproduce_demos", "local/reproduce_slots"
 IMAGINED_REPO_ID = "local/reproduce_imagined"
 BENCHMARKS = Path(__file__).resolve().parent
 
-# The action decoder's rows: flags on top of configs/cpu/action_decoder.json (ActionDecoderConfig's fields).
+# The action decoder's rows: flags on top of configs/cpu/action_decoder.json (ActionDecoderConfig's fields). As in the
+# paper's ablation they differ only in the future steps the decoder reads (all read the instruction token).
 ACTION_DECODER_FLAGS = {
     "ours": ["--policy.action_decoder.num_future=10"],
     "no_world_model": RECIPE_DECODER_FLAGS,

@@ -26,9 +26,9 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "cpu"
 BIN = Path(sys.executable).parent
 IMAGE_SIZE = 64
 STATIC_SLOT_BACKGROUND_FLAG = "--policy.savi.static_slot_background="
-# The CPU recipe's action decoder: the current slots and the instruction, no future step. On a CPU the world model's
-# rollouts made every decoder that reads them worse (README, Table 1), so the demo trains this one, on the slots.
-RECIPE_DECODER_FLAGS = ["--policy.action_decoder.num_future=0", "--policy.action_decoder.use_instruction=true"]
+# The CPU recipe's action decoder: configs/cpu/action_decoder.json's (it reads the instruction token) with no future
+# step. On a CPU the world model's rollouts added nothing measurable (README, Table 1), so the demo trains this one.
+RECIPE_DECODER_FLAGS = ["--policy.action_decoder.num_future=0"]
 
 
 def run_step(name: str, done: Path, command: list[str], log: Path | None = None, tag: str = "demo") -> None:

@@ -40,6 +40,20 @@ def test_rows_with_future_steps_read_the_stored_rollouts(tmp_path):
     assert f"--dataset.root={tmp_path / 'data' / 'slots'} " in decoder_command(commands, "ours w/o world model")
 
 
+def test_the_rows_differ_only_in_the_future_steps_their_decoder_reads(tmp_path):
+    # The paper's ablation: until session 33 the row without the world model alone read the instruction token, and
+    # the rows with future steps lost to it by that token, not by the world model.
+    commands = planned_commands(tmp_path, "--rows", "ours", "no_world_model", "future_1", "future_5")
+    titles = {"ours (": 10, "ours w/o world model": 0, "1 future step": 1, "5 future steps": 5}
+    varying = ("--policy.action_decoder.num_future=", "--output_dir=", "--dataset.")
+    rest = set()
+    for title, num_future in titles.items():
+        flags = decoder_command(commands, title).split(": ", 1)[1].split()
+        assert f"--policy.action_decoder.num_future={num_future}" in flags, title
+        rest.add(" ".join(flag for flag in flags if not flag.startswith(varying)))
+    assert len(rest) == 1, rest
+
+
 def test_a_decoder_flag_that_drops_the_future_steps_also_drops_imagine(tmp_path):
     flag = "--decoder-flag=--policy.action_decoder.num_future=0"
     commands = planned_commands(tmp_path, "--rows", "ours", flag)
