@@ -41,8 +41,8 @@ def test_rows_with_future_steps_read_the_stored_rollouts(tmp_path):
 
 
 def test_the_rows_differ_only_in_the_future_steps_their_decoder_reads(tmp_path):
-    # The paper's ablation: until session 33 the row without the world model alone read the instruction token, and
-    # the rows with future steps lost to it by that token, not by the world model.
+    # The paper's ablation: until session 34 the row without the world model alone read the instruction token, and
+    # the rows with future steps lost to it by that token (session 33), not by the world model.
     commands = planned_commands(tmp_path, "--rows", "ours", "no_world_model", "future_1", "future_5")
     titles = {"ours (": 10, "ours w/o world model": 0, "1 future step": 1, "5 future steps": 5}
     varying = ("--policy.action_decoder.num_future=", "--output_dir=", "--dataset.")
