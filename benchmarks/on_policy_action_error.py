@@ -12,8 +12,10 @@ judged on states it never saw. This measures both, with the oracle (`lerobot_slo
 - "policy drives": the env executes the policy's action, as in lerobot-eval; at every state the oracle says what it
   would do. The success rate is lerobot-eval's for the same seeds.
 
-Each episode is scored until it ends (success or the step cap); the error is the mean squared difference of the
-(2,) actions in metres, reported as root mean square in millimetres beside the oracle's own RMS action. Observations
+Each episode is scored until it ends (success or the step cap). Reported per driver, pooled over steps, in
+millimetres: the RMS difference of the (2,) actions (also over each episode's first 10 steps alone), the oracle's and
+the policy's RMS action (a policy that hedges moves less), and the mean cosine between the two actions' directions;
+every step's actions go to an .npz beside the JSON. Observations
 reach `select_action` as in lerobot-eval's rollout (preprocess_observation, the task string, the env's and the
 policy's processors). A policy whose error grows far more than another's from the first mode to the second fails by
 its own drift, not by fitting the demos worse.
@@ -26,7 +28,6 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # see bench_policy_latency.
 
 import argparse
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,8 @@ from lerobot_slotwm.env_config import LanguageTableEnvConfig
 from lerobot_slotwm.sim.oracle import ScriptedOracle
 
 DRIVERS = ("oracle", "policy")
+FIRST_STEPS = 10
+MOVING_MM = 1.0  # the direction agreement counts steps where both actions are longer than this
 
 
 class LoadedPolicy:
@@ -65,66 +68,97 @@ class LoadedPolicy:
         return self.env_postprocessor({ACTION: action})[ACTION].cpu().numpy()
 
 
-def run_batch(policy: LoadedPolicy, vec_env, seeds: list[int], driver: str, action_noise: float) -> dict:
-    """Episodes of `seeds` side by side -> per-episode squared action errors, oracle action norms and success."""
+def run_batch(policy: LoadedPolicy, vec_env, seeds: list[int], driver: str, action_noise: float) -> list[dict]:
+    """Episodes of `seeds` side by side -> per episode: the policy's and the oracle's action at every step, success."""
     observation, _ = vec_env.reset(seed=seeds, options={NEW_ROLLOUT_OPTION: True})
-    simulators = [env.unwrapped for env in vec_env.envs]
-    oracles = [ScriptedOracle(simulator) for simulator in simulators]
+    oracles = [ScriptedOracle(env.unwrapped) for env in vec_env.envs]
     noise = np.random.default_rng(seeds[0])
     policy.policy.reset()
     num_envs = len(seeds)
     done, success = np.zeros(num_envs, bool), np.zeros(num_envs, bool)
-    squared_error, oracle_squared, steps = np.zeros(num_envs), np.zeros(num_envs), np.zeros(num_envs, int)
+    policy_actions, oracle_actions = [[] for _ in seeds], [[] for _ in seeds]
     while not done.all():
         tasks = list(vec_env.call("task_description"))
         policy_action = policy.act(observation, tasks)
         oracle_action = np.stack([oracle.act() for oracle in oracles]).astype(np.float32)
-        live = ~done
-        squared_error[live] += ((policy_action - oracle_action) ** 2).sum(axis=1)[live]
-        oracle_squared[live] += (oracle_action**2).sum(axis=1)[live]
-        steps[live] += 1
+        for index in np.flatnonzero(~done):
+            policy_actions[index].append(policy_action[index])
+            oracle_actions[index].append(oracle_action[index])
         if driver == "policy":
             executed = policy_action
         else:
             executed = oracle_action + noise.normal(0.0, action_noise, size=oracle_action.shape).astype(np.float32)
         observation, _, terminated, truncated, info = vec_env.step(executed)
-        if "final_info" in info:  # the envs that just ended (SAME_STEP autoreset: they are already reset)
-            ended = np.asarray(terminated) | np.asarray(truncated)
-            success[ended & live] = np.asarray(info["final_info"]["is_success"])[ended & live]
-        done |= np.asarray(terminated) | np.asarray(truncated)
-    return {"squared_error": squared_error, "oracle_squared": oracle_squared, "steps": steps, "success": success}
+        ended = (np.asarray(terminated) | np.asarray(truncated)) & ~done
+        if ended.any():  # SAME_STEP autoreset: these envs are already reset, their last info is in final_info
+            success[ended] = np.asarray(info["final_info"]["is_success"])[ended]
+        done |= ended
+    return [
+        {"policy": np.stack(policy_actions[i]), "oracle": np.stack(oracle_actions[i]), "success": bool(success[i])}
+        for i in range(num_envs)
+    ]
 
 
-def summarise(batches: list[dict]) -> dict:
-    """Pooled over all steps of all episodes: RMS error and RMS oracle action (mm), success rate."""
-    total = {key: np.concatenate([batch[key] for batch in batches]) for key in batches[0]}
-    steps = total["steps"].sum()
+def rms_mm(actions: np.ndarray) -> float:
+    """Root mean square over steps and both axes of (N, 2) actions in metres, in millimetres."""
+    return 1000 * float(np.sqrt(np.mean(actions**2)))
+
+
+def summarise(episodes: list[dict]) -> dict:
+    """Pooled over all steps of all episodes (and over each episode's first FIRST_STEPS, where the policy's states
+    are still close to the oracle's), in millimetres; the direction agreement where both actions move."""
+    policy = np.concatenate([episode["policy"] for episode in episodes])
+    oracle = np.concatenate([episode["oracle"] for episode in episodes])
+    norms = np.linalg.norm(policy, axis=1) * np.linalg.norm(oracle, axis=1)
+    moving = norms > MOVING_MM**2 / 1e6
+    cosine = (policy * oracle).sum(axis=1)[moving] / norms[moving]
     return {
-        "episodes": len(total["steps"]),
-        "steps": int(steps),
-        "success_rate": float(total["success"].mean()),
-        "action_rmse_mm": 1000 * math.sqrt(total["squared_error"].sum() / steps / 2),
-        "oracle_action_rms_mm": 1000 * math.sqrt(total["oracle_squared"].sum() / steps / 2),
-        "per_episode_mse_mm2": (1e6 * total["squared_error"] / total["steps"] / 2).round(3).tolist(),
-        "per_episode_success": total["success"].tolist(),
+        "episodes": len(episodes),
+        "steps": len(policy),
+        "success_rate": float(np.mean([episode["success"] for episode in episodes])),
+        "action_rmse_mm": rms_mm(policy - oracle),
+        f"first_{FIRST_STEPS}_steps_action_rmse_mm": rms_mm(
+            np.concatenate([(episode["policy"] - episode["oracle"])[:FIRST_STEPS] for episode in episodes])
+        ),
+        "oracle_action_rms_mm": rms_mm(oracle),
+        "policy_action_rms_mm": rms_mm(policy),
+        "direction_cosine_mean": float(cosine.mean()),
+        "per_episode_steps": [len(episode["policy"]) for episode in episodes],
+        "per_episode_success": [episode["success"] for episode in episodes],
     }
 
 
-def measure(path: Path, episodes: int, batch_size: int, seed: int, action_noise: float, env_kwargs: dict) -> dict:
+def measure(
+    path: Path, episodes: int, batch_size: int, seed: int, action_noise: float, env_kwargs: dict
+) -> tuple[dict, dict]:
+    """Both drivers' episodes for one policy -> (the summary, every episode's steps)."""
     env_config = LanguageTableEnvConfig(observation_height=IMAGE_SIZE, observation_width=IMAGE_SIZE, **env_kwargs)
     policy = LoadedPolicy(path, env_config)
     vec_env = env_config.create_envs(batch_size)[env_config.type][0]
     result = {"policy": str(path), "env": env_kwargs, "seed": seed, "action_noise": action_noise}
+    steps = {}
     try:
         for driver in DRIVERS:
-            batches = []
+            runs = []
             for start in tqdm(range(0, episodes, batch_size), desc=f"{path.parts[-4]}: {driver} drives"):
                 seeds = list(range(seed + start, seed + start + batch_size))
-                batches.append(run_batch(policy, vec_env, seeds, driver, action_noise))
-            result[driver] = summarise(batches)
+                runs.extend(run_batch(policy, vec_env, seeds, driver, action_noise))
+            result[driver] = summarise(runs)
+            steps[driver] = runs
     finally:
         vec_env.close()
-    return result
+    return result, steps
+
+
+def save_steps(path: Path, steps: dict) -> None:
+    """Every step's actions (metres) for later analysis: per driver, the concatenated episodes and where each starts."""
+    arrays = {}
+    for driver, episodes in steps.items():
+        arrays[f"{driver}_policy_actions"] = np.concatenate([episode["policy"] for episode in episodes])
+        arrays[f"{driver}_oracle_actions"] = np.concatenate([episode["oracle"] for episode in episodes])
+        arrays[f"{driver}_episode_starts"] = np.cumsum([0] + [len(episode["policy"]) for episode in episodes[:-1]])
+        arrays[f"{driver}_success"] = np.array([episode["success"] for episode in episodes])
+    np.savez_compressed(path, **arrays)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -146,15 +180,20 @@ def main(argv: list[str] | None = None) -> None:
     register_third_party_plugins()  # the slotwm policy type, as a lerobot command registers it
     env_kwargs = {"task": args.task, "success_threshold": args.success_threshold}
     results = []
-    for path in args.policy:
-        results.append(measure(path, args.episodes, args.batch_size, args.seed, args.action_noise, env_kwargs))
-        args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    for index, path in enumerate(args.policy):
+        result, steps = measure(path, args.episodes, args.batch_size, args.seed, args.action_noise, env_kwargs)
+        result["steps_file"] = str(args.out.with_suffix(f".{index}.npz"))
+        save_steps(Path(result["steps_file"]), steps)
+        results.append(result)
         args.out.write_text(json.dumps(results, indent=2) + "\n")  # after each policy: a long run keeps what it did
         for driver in DRIVERS:
             row = results[-1][driver]
             print(
                 f"{path}: {driver} drives: action RMSE {row['action_rmse_mm']:.2f} mm (oracle's RMS action "
-                f"{row['oracle_action_rms_mm']:.2f} mm) over {row['steps']} steps, success {row['success_rate']:.3f}"
+                f"{row['oracle_action_rms_mm']:.2f} mm, the policy's {row['policy_action_rms_mm']:.2f} mm, "
+                f"direction cosine {row['direction_cosine_mean']:.3f}) over {row['steps']} steps, "
+                f"success {row['success_rate']:.3f}"
             )
 
 
