@@ -135,7 +135,7 @@ def measure(
     env_config = LanguageTableEnvConfig(observation_height=IMAGE_SIZE, observation_width=IMAGE_SIZE, **env_kwargs)
     policy = LoadedPolicy(path, env_config)
     vec_env = env_config.create_envs(batch_size)[env_config.type][0]
-    result = {"policy": str(path), "env": env_kwargs, "seed": seed, "action_noise": action_noise}
+    result = {"checkpoint": str(path), "env": env_kwargs, "seed": seed, "action_noise": action_noise}
     steps = {}
     try:
         for driver in DRIVERS:
