@@ -18,7 +18,11 @@ the policy's RMS action (a policy that hedges moves less), and the mean cosine b
 every step's actions go to an .npz beside the JSON. Observations
 reach `select_action` as in lerobot-eval's rollout (preprocess_observation, the task string, the env's and the
 policy's processors). A policy whose error grows far more than another's from the first mode to the second fails by
-its own drift, not by fitting the demos worse.
+its own drift, not by fitting the demos worse. The oracle is one strategy among several that work: off its own path
+(and with its push mode, which only its own approach switches on) its action is a reference, not the only right one.
+
+`--forget-history` is an intervention for slotwm: the world model then rolls out from the current slots alone at every
+step, so a decoder that reads the policy's own past motion from the rollout (and copies it) no longer can.
 """
 
 # ruff: noqa: E402 (OMP_WAIT_POLICY must be set before torch is imported)
@@ -52,8 +56,11 @@ MOVING_MM = 1.0  # the direction agreement counts steps where both actions are l
 class LoadedPolicy:
     """A pretrained policy with its processors and the env's, called as lerobot-eval's rollout calls it."""
 
-    def __init__(self, path: Path, env_config: LanguageTableEnvConfig):
+    def __init__(self, path: Path, env_config: LanguageTableEnvConfig, forget_history: bool = False):
         config = PreTrainedConfig.from_pretrained(path)
+        if forget_history and config.type != "slotwm":
+            raise ValueError(f"--forget-history empties a slotwm policy's slot history; {path} is a {config.type!r}")
+        self.forget_history = forget_history
         config.pretrained_path = path
         self.policy = make_policy(config, env_cfg=env_config).eval()
         self.preprocessor, self.postprocessor = make_pre_post_processors(config, pretrained_path=str(path))
@@ -64,6 +71,8 @@ class LoadedPolicy:
         observation = preprocess_observation(raw_observation)
         observation["task"] = tasks
         observation = self.preprocessor(self.env_preprocessor(observation))
+        if self.forget_history:  # the policy refills an empty history with the current slots, as at a first step
+            self.policy._slot_history = []
         action = self.postprocessor(self.policy.select_action(observation))
         return self.env_postprocessor({ACTION: action})[ACTION].cpu().numpy()
 
@@ -129,13 +138,14 @@ def summarise(episodes: list[dict]) -> dict:
 
 
 def measure(
-    path: Path, episodes: int, batch_size: int, seed: int, action_noise: float, env_kwargs: dict
+    path: Path, episodes: int, batch_size: int, seed: int, action_noise: float, env_kwargs: dict, forget_history: bool
 ) -> tuple[dict, dict]:
     """Both drivers' episodes for one policy -> (the summary, every episode's steps)."""
     env_config = LanguageTableEnvConfig(observation_height=IMAGE_SIZE, observation_width=IMAGE_SIZE, **env_kwargs)
-    policy = LoadedPolicy(path, env_config)
+    policy = LoadedPolicy(path, env_config, forget_history)
     vec_env = env_config.create_envs(batch_size)[env_config.type][0]
     result = {"checkpoint": str(path), "env": env_kwargs, "seed": seed, "action_noise": action_noise}
+    result["forget_history"] = forget_history
     steps = {}
     try:
         for driver in DRIVERS:
@@ -171,6 +181,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--action-noise", type=float, default=0.01, help="noise (m) on the oracle's executed actions")
     parser.add_argument("--task", default="block2block", help="--env.task (default: block2block)")
     parser.add_argument("--success-threshold", type=float, default=0.05, help="--env.success_threshold")
+    parser.add_argument(
+        "--forget-history",
+        action="store_true",
+        help="slotwm only: before every step empty the policy's slot history, so the world model rolls out from the "
+        "current slots repeated (as at an episode's first step) and the decoder cannot read the policy's own past "
+        "motion from the rollout",
+    )
     args = parser.parse_args(argv)
     for path in args.policy:
         if not (path / "config.json").exists():
@@ -182,7 +199,9 @@ def main(argv: list[str] | None = None) -> None:
     results = []
     args.out.parent.mkdir(parents=True, exist_ok=True)
     for index, path in enumerate(args.policy):
-        result, steps = measure(path, args.episodes, args.batch_size, args.seed, args.action_noise, env_kwargs)
+        result, steps = measure(
+            path, args.episodes, args.batch_size, args.seed, args.action_noise, env_kwargs, args.forget_history
+        )
         result["steps_file"] = str(args.out.with_suffix(f".{index}.npz"))
         save_steps(Path(result["steps_file"]), steps)
         results.append(result)
