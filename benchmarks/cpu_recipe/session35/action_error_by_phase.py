@@ -4,7 +4,8 @@
 
 Pooled numbers are dominated by the long failed episodes (200 steps each); this prints, per policy and driver, the
 RMS error, the policy's and the oracle's RMS action and the direction cosine over steps 0-9, 10-29, 30-199 of the
-successful and of the failed episodes.
+successful and of the failed episodes; then the RMS error / the policy's RMS action at steps 0, 1, 2, 4 and 8 of
+every episode (step 0's state is the same for both drivers: the same seed).
 """
 
 import json
@@ -13,6 +14,7 @@ import sys
 import numpy as np
 
 PHASES = ((0, 10), (10, 30), (30, 200))
+STEP_INDICES = (0, 1, 2, 4, 8)
 MOVING = 1e-3  # metres: the direction cosine counts steps where both actions are longer
 
 
@@ -54,3 +56,12 @@ for path in sys.argv[1:]:
                 for low, high in PHASES:
                     label = f"{'succeeded' if outcome else 'failed':9s} ({len(chosen):3d}) steps {low}-{high - 1}"
                     print(f"    {label:34s} {row([(p[low:high], o[low:high]) for p, o in chosen])}")
+        for driver in ("oracle", "policy"):
+            runs = episodes(steps, driver)
+            cells = []
+            for index in STEP_INDICES:
+                at = [(p[index], o[index]) for p, o, _ in runs if len(p) > index]
+                policy, oracle = np.array([p for p, _ in at]), np.array([o for _, o in at])
+                error, size = 1000 * np.sqrt(np.mean((policy - oracle) ** 2)), 1000 * np.sqrt(np.mean(policy**2))
+                cells.append(f"step {index}: {error:4.1f} / {size:4.1f}")
+            print(f"  {driver} drives, error / policy's action (mm): " + "  ".join(cells))
