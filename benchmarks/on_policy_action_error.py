@@ -15,11 +15,11 @@ judged on states it never saw. This measures both, with the oracle (`lerobot_slo
 Each episode is scored until it ends (success or the step cap). Reported per driver, pooled over steps, in
 millimetres: the RMS difference of the (2,) actions (also over each episode's first 10 steps alone), the oracle's and
 the policy's RMS action (a policy that hedges moves less), and the mean cosine between the two actions' directions;
-every step's actions go to an .npz beside the JSON. Observations
-reach `select_action` as in lerobot-eval's rollout (preprocess_observation, the task string, the env's and the
-policy's processors). A policy whose error grows far more than another's from the first mode to the second fails by
-its own drift, not by fitting the demos worse. The oracle is one strategy among several that work: off its own path
-(and with its push mode, which only its own approach switches on) its action is a reference, not the only right one.
+every step's actions go to an .npz beside the JSON. Observations reach `select_action` as in lerobot-eval's rollout
+(preprocess_observation, the task string, the env's and the policy's processors). A policy whose error grows far
+more than another's from the first mode to the second fails by its own drift, not by fitting the demos worse. The
+oracle is one strategy among several that work: off its own path (and with its push mode, which only its own
+approach switches on) its action is a reference, not the only right one.
 
 `--forget-history` is an intervention for slotwm: the world model then rolls out from the current slots alone at every
 step, so a decoder that reads the policy's own past motion from the rollout (and copies it) no longer can.
