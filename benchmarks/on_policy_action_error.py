@@ -66,11 +66,15 @@ class LoadedPolicy:
         self.preprocessor, self.postprocessor = make_pre_post_processors(config, pretrained_path=str(path))
         self.env_preprocessor, self.env_postprocessor = make_env_pre_post_processors(env_config, config)
 
-    @torch.inference_mode()
-    def act(self, raw_observation: dict, tasks: list[str]) -> np.ndarray:
+    def observe(self, raw_observation: dict, tasks: list[str]) -> dict:
+        """The env's raw observation -> the batch `select_action` gets in lerobot-eval's rollout."""
         observation = preprocess_observation(raw_observation)
         observation["task"] = tasks
-        observation = self.preprocessor(self.env_preprocessor(observation))
+        return self.preprocessor(self.env_preprocessor(observation))
+
+    @torch.inference_mode()
+    def act(self, raw_observation: dict, tasks: list[str]) -> np.ndarray:
+        observation = self.observe(raw_observation, tasks)
         if self.forget_history:  # the policy refills an empty history with the current slots, as at a first step
             self.policy._slot_history = []
         action = self.postprocessor(self.policy.select_action(observation))

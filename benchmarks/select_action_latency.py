@@ -25,34 +25,22 @@ from pathlib import Path
 
 import torch
 from bench_policy_latency import Stopwatch
-from lerobot.configs.policies import PreTrainedConfig
-from lerobot.envs.factory import make_env_pre_post_processors
-from lerobot.envs.utils import NEW_ROLLOUT_OPTION, preprocess_observation
-from lerobot.policies import make_policy, make_pre_post_processors
+from lerobot.envs.utils import NEW_ROLLOUT_OPTION
+from on_policy_action_error import LoadedPolicy
 
 from lerobot_slotwm.demo import IMAGE_SIZE
 from lerobot_slotwm.env_config import LanguageTableEnvConfig
 
 
-def eval_observation(env, env_preprocessor, preprocessor, seed: int) -> dict:
-    """The first observation of a seeded episode, as lerobot-eval's rollout hands it to `select_action`."""
-    raw, _ = env.reset(seed=[seed], options={NEW_ROLLOUT_OPTION: True})
-    observation = preprocess_observation(raw)
-    observation["task"] = list(env.call("task_description"))
-    return preprocessor(env_preprocessor(observation))
-
-
 @torch.no_grad()
 def time_select_action(policy_path: Path, calls: int, seed: int) -> dict:
     env_config = LanguageTableEnvConfig(observation_height=IMAGE_SIZE, observation_width=IMAGE_SIZE)
-    policy_config = PreTrainedConfig.from_pretrained(policy_path)
-    policy_config.pretrained_path = policy_path
-    policy = make_policy(policy_config, env_cfg=env_config).eval()
-    preprocessor, _ = make_pre_post_processors(policy_config, pretrained_path=str(policy_path))
-    env_preprocessor, _ = make_env_pre_post_processors(env_config, policy_config)
+    loaded = LoadedPolicy(policy_path, env_config)
+    policy = loaded.policy
     env = env_config.create_envs(1)[env_config.type][0]
-    try:
-        observation = eval_observation(env, env_preprocessor, preprocessor, seed)
+    try:  # the first observation of a seeded episode, as lerobot-eval's rollout hands it to `select_action`
+        raw, _ = env.reset(seed=[seed], options={NEW_ROLLOUT_OPTION: True})
+        observation = loaded.observe(raw, list(env.call("task_description")))
     finally:
         env.close()
 
@@ -72,7 +60,7 @@ def time_select_action(policy_path: Path, calls: int, seed: int) -> dict:
     wall, cpu = samples["select_action"], samples["select_action cpu"]
     return {
         "policy": str(policy_path),
-        "type": policy_config.type,
+        "type": policy.config.type,
         "chunk": chunk,
         "calls": calls,
         "torch_threads": torch.get_num_threads(),
