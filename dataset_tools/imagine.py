@@ -6,7 +6,8 @@ does not change while the decoder trains, so its rollout from each frame is the 
 computes it once per frame and stores it as `observation.imagined_slots` ((rollout, K, D) float32), which the
 action-decoder stage then reads instead of rolling out (it checks its first batch against a live rollout). The history
 window is the one LeRobot gives the decoder: the last `history` frames, the episode's first frame repeated before its
-start.
+start; with `--from-current`, the frame itself repeated (for a decoder trained with
+`--policy.action_decoder.rollout_from_current=true`).
 
 LeRobot reads every `observation.*` key over the stage's history window, so a batch holds the stored rollouts of
 the whole window; the decoder takes the current frame's. The policy does not declare the key as an input, so
@@ -44,6 +45,7 @@ def imagine_dataset(
     device: str = "cpu",
     resume: bool = False,
     checkpoint_every: int = 100,
+    from_current: bool = False,
 ) -> int:
     """Write the slots dataset with its imagined futures; returns the number of episodes written."""
     import torch
@@ -69,7 +71,10 @@ def imagine_dataset(
         )
     history, rollout = config.world_model.history, config.world_model.rollout
     features = imagined_features(source.meta.features, rollout, config.savi.num_slots, config.savi.slot_dim)
-    settings = {"command": "imagine", "world_model": str(world_model_checkpoint), "source": str(source.root)}
+    settings = {
+        "command": "imagine", "world_model": str(world_model_checkpoint), "source": str(source.root),
+        "from_current": from_current,
+    }  # fmt: skip
     episodes = source.meta.episodes
     total = source.meta.total_episodes
     with ResumableDatasetWriter({"train": target}, features, False, settings, resume, checkpoint_every) as writer:
@@ -79,7 +84,7 @@ def imagine_dataset(
                 samples = [source[i] for i in range(start, end)]
                 slots = torch.stack([s[SLOTS_KEY] for s in samples]).to(device)  # (T, K, D)
                 imagined = _imagine_episode(
-                    world_model, encoder, slots, samples[0]["task"], history, rollout, batch_frames
+                    world_model, encoder, slots, samples[0]["task"], history, rollout, batch_frames, from_current
                 )
                 writer.add_episode("train", frames_with(samples, IMAGINED_SLOTS_KEY, imagined, features))
                 writer.advance(e + 1)
@@ -87,12 +92,16 @@ def imagine_dataset(
     return total
 
 
-def _imagine_episode(world_model, encoder, slots, instruction: str, history: int, rollout: int, batch_frames: int):
-    """(T, K, D) slots of one episode -> (T, rollout, K, D) float32: the rollout from every frame's window."""
+def _imagine_episode(
+    world_model, encoder, slots, instruction: str, history: int, rollout: int, batch_frames: int, from_current: bool
+):
+    """(T, K, D) slots of one episode -> (T, rollout, K, D) float32: the rollout from every frame's window (or from
+    the frame alone, repeated over the window)."""
     import torch
 
     frames = torch.arange(len(slots))
-    windows = (frames[:, None] + torch.arange(1 - history, 1)[None]).clamp(min=0)  # (T, history), as LeRobot pads
+    offsets = torch.zeros(history, dtype=torch.long) if from_current else torch.arange(1 - history, 1)
+    windows = (frames[:, None] + offsets[None]).clamp(min=0)  # (T, history), as LeRobot pads
     text = encoder.encode([instruction])
     out = []
     with torch.no_grad():
@@ -119,6 +128,12 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--batch-frames", type=int, default=256, help="Frames rolled out together (default: 256).")
     parser.add_argument("--device", default="cpu", help="Torch device (default: cpu).")
+    parser.add_argument(
+        "--from-current",
+        action="store_true",
+        help="Roll out from each frame alone, repeated over the history window: the rollouts a decoder trained "
+        "with --policy.action_decoder.rollout_from_current=true reads.",
+    )
     add_output_arguments(parser)
     parser.set_defaults(run=run)
 
@@ -135,5 +150,6 @@ def run(args: argparse.Namespace) -> None:
         device=args.device,
         resume=args.resume,
         checkpoint_every=args.checkpoint_every,
+        from_current=args.from_current,
     )
     print(f"Wrote the imagined futures of {written} episodes to {target.root}")

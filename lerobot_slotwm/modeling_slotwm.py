@@ -297,13 +297,15 @@ class SlotWMPolicy(PreTrainedPolicy):
         imagined = stored[:, :num_future]
         if not self._imagined_future_checked:
             with torch.no_grad():
-                history = batch[self.config.slots_key]
+                history = self._rollout_start(batch[self.config.slots_key])
                 live = self.world_model.rollout(history, self._embed(batch["task"]), num_future)
             error = (live - imagined).abs().max().item()
             if error > IMAGINED_TOLERANCE * max(1.0, live.abs().max().item()):
+                from_current = " --from-current" if self.config.action_decoder.rollout_from_current else ""
                 raise ValueError(
                     f"The dataset's {key!r} is not this world model's rollout (largest difference {error:.3g}): "
-                    f"make it with `slotwm-data imagine --world-model {self.config.init_from}`"
+                    f"make it with `slotwm-data imagine --world-model {self.config.init_from}{from_current}` "
+                    f"(--from-current exactly when --policy.action_decoder.rollout_from_current=true)"
                 )
             self._imagined_future_checked = True
         return imagined
@@ -320,8 +322,15 @@ class SlotWMPolicy(PreTrainedPolicy):
             frames.append(imagined)
         elif config.num_future > 0:
             with torch.no_grad():
-                frames.append(self.world_model.rollout(history, text, config.num_future))
+                frames.append(self.world_model.rollout(self._rollout_start(history), text, config.num_future))
         return self.action_decoder(torch.cat(frames, dim=1), text if config.reads_instruction else None, state)
+
+    def _rollout_start(self, history: Tensor) -> Tensor:
+        """The window (B, T, K, D) the world model rolls out from for the decoder: the last frames, or with
+        action_decoder.rollout_from_current the current frame repeated over it."""
+        if self.config.action_decoder.rollout_from_current:
+            return history[:, -1:].expand_as(history)
+        return history
 
 
 def read_checkpoint(checkpoint: str) -> tuple[SlotWMConfig, dict[str, Tensor]]:

@@ -165,6 +165,7 @@ def test_slot_mask_lets_only_the_action_token_see_everything():
         (dict(num_past=-1), "num_past must be >= 0"),
         (dict(instruction_queries=-1), "instruction_queries must be >= 0"),
         (dict(architecture="mlp", slot_identity=True), "mlp' flattens the slots in order"),
+        (dict(num_future=0, use_instruction=True, rollout_from_current=True), "num_future=0 reads no rollout"),
     ],
 )
 def test_bad_config_is_a_clear_error(overrides, message):

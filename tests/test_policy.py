@@ -174,6 +174,42 @@ def test_stored_rollouts_of_another_world_model_are_refused(stage_checkpoints, t
         policy.forward(batch)
 
 
+def from_current_decoder(stage_checkpoints, tiny_t5):
+    """`fresh_decoder`'s weights, with the world model rolling out from the current frame alone."""
+    root, _, _ = stage_checkpoints
+    config = make_config("action_decoder", tiny_t5, init_from=root / "world_model")
+    config.action_decoder = dataclasses.replace(config.action_decoder, rollout_from_current=True)
+    torch.manual_seed(5)
+    return SlotWMPolicy(config)
+
+
+def test_a_decoder_rolling_out_from_the_current_frame_ignores_the_past_and_trains_on_imagine_from_current(
+    stage_checkpoints, tiny_t5
+):
+    from dataset_tools.imagine import _imagine_episode
+
+    policy, window = from_current_decoder(stage_checkpoints, tiny_t5), fresh_decoder(stage_checkpoints, tiny_t5)
+    batch = slots_batch(HISTORY, batch_size=1)
+    other_past = {**batch, "observation.slots": batch["observation.slots"].clone()}
+    other_past["observation.slots"][:, :-1] += 1.0
+    with torch.no_grad():
+        assert torch.equal(policy.forward(batch)[0], policy.forward(other_past)[0])
+        assert not torch.equal(window.forward(batch)[0], window.forward(other_past)[0])
+        live_loss = policy.forward(batch)[0].item()
+    # `slotwm-data imagine --from-current` on an episode of HISTORY frames: its last frame's rollout is this decoder's.
+    episode = batch["observation.slots"][0]
+    stored = _imagine_episode(
+        policy.world_model, policy.text_encoder, episode, batch["task"][0], HISTORY, ROLLOUT, 4, from_current=True
+    )
+    stored_last = torch.from_numpy(stored[-1])[None, None].expand(-1, HISTORY, -1, -1, -1)
+    with torch.no_grad():
+        stored_loss = policy.forward({**batch, "observation.imagined_slots": stored_last})[0].item()
+    assert stored_loss == pytest.approx(live_loss, rel=1e-5)
+    # The window's rollouts (plain `imagine`) are refused, and the message names the flag.
+    with pytest.raises(ValueError, match=r"imagine --world-model \S+ --from-current"):
+        from_current_decoder(stage_checkpoints, tiny_t5).forward(imagined_batch(window, batch))
+
+
 def test_stored_rollouts_shorter_than_num_future_name_the_flag(stage_checkpoints, tiny_t5):
     policy = fresh_decoder(stage_checkpoints, tiny_t5)
     batch = imagined_batch(policy, slots_batch(HISTORY), steps=ROLLOUT - 1)

@@ -36,7 +36,9 @@ selection raised behaviour-cloning success from 27 % to 40 % (benchmarks/RESULTS
 effector's and its target's xy), which ACT and Diffusion Policy read too: one more token of every sequence, or part
 of the flat input ("mlp"). Our conditioned slots place the pusher 12 px off (median) where they place the blocks
 within 2 (Finding 11), so without it the decoder hardly knows where the pusher is; with it, on the CPU recipe's slots,
-it fitted and succeeded no better (Session 8 of the same file).
+it fitted and succeeded no better (Session 8 of the same file). `rollout_from_current=True` has the policy roll the
+world model out from the current slots alone (its history window filled with them), so that the future it shows the
+decoder carries no past motion to copy.
 
 Choices the paper leaves open, made here: the instruction token is a Linear projection of the
 sentence embedding to the slot size; in "slot" grouping each slot's sequence runs over time, so it
@@ -72,6 +74,11 @@ class ActionDecoderConfig:
     num_future: int = 10
     # Past frames of slots given to the decoder, before the current one.
     num_past: int = 0
+    # The world model rolls out from the current frame's slots repeated over its history window (as at an episode's
+    # first frame), not from the last frames: the rollout then holds no past motion for the decoder to copy. Not in
+    # the paper; with the window, a 10-step decoder acts well only while the history moves (RESULTS_cpu_recipe.md,
+    # Session 35). The policy reads this field; the network does not.
+    rollout_from_current: bool = False
     num_layers: int = 2
     num_heads: int = 8
     ff_dim: int = 128
@@ -101,6 +108,11 @@ class ActionDecoderConfig:
             raise ValueError(
                 "ActionDecoderConfig.num_future=0 leaves the decoder no way to know the task: "
                 "set use_instruction=True (the paper's 'current slots + instruction' variant) or instruction_queries"
+            )
+        if self.rollout_from_current and self.num_future == 0:
+            raise ValueError(
+                "ActionDecoderConfig.rollout_from_current=True says where the world model's rollout starts, but "
+                "num_future=0 reads no rollout: set num_future >= 1 or leave rollout_from_current=False"
             )
         if self.architecture == "cross_attention" and not self.use_instruction:
             raise ValueError(
