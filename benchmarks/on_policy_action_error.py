@@ -22,7 +22,8 @@ oracle is one strategy among several that work: off its own path (and with its p
 approach switches on) its action is a reference, not the only right one.
 
 `--forget-history` is an intervention for slotwm: the world model then rolls out from the current slots alone at every
-step, so a decoder that reads the policy's own past motion from the rollout (and copies it) no longer can.
+step (`action_decoder.rollout_from_current` set on the loaded config), so a decoder that reads the policy's own past
+motion from the rollout (and copies it) no longer can.
 """
 
 # ruff: noqa: E402 (OMP_WAIT_POLICY must be set before torch is imported)
@@ -58,9 +59,10 @@ class LoadedPolicy:
 
     def __init__(self, path: Path, env_config: LanguageTableEnvConfig, forget_history: bool = False):
         config = PreTrainedConfig.from_pretrained(path)
-        if forget_history and config.type != "slotwm":
-            raise ValueError(f"--forget-history empties a slotwm policy's slot history; {path} is a {config.type!r}")
-        self.forget_history = forget_history
+        if forget_history:
+            if config.type != "slotwm" or config.action_decoder.num_future == 0:
+                raise ValueError(f"--forget-history needs a slotwm policy with a world model; {path} is not one")
+            config.action_decoder.rollout_from_current = True
         config.pretrained_path = path
         self.policy = make_policy(config, env_cfg=env_config).eval()
         self.preprocessor, self.postprocessor = make_pre_post_processors(config, pretrained_path=str(path))
@@ -75,8 +77,6 @@ class LoadedPolicy:
     @torch.inference_mode()
     def act(self, raw_observation: dict, tasks: list[str]) -> np.ndarray:
         observation = self.observe(raw_observation, tasks)
-        if self.forget_history:  # the policy refills an empty history with the current slots, as at a first step
-            self.policy._slot_history = []
         action = self.postprocessor(self.policy.select_action(observation))
         return self.env_postprocessor({ACTION: action})[ACTION].cpu().numpy()
 
@@ -188,9 +188,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--forget-history",
         action="store_true",
-        help="slotwm only: before every step empty the policy's slot history, so the world model rolls out from the "
-        "current slots repeated (as at an episode's first step) and the decoder cannot read the policy's own past "
-        "motion from the rollout",
+        help="slotwm only: the world model rolls out from the current slots alone (the policy's "
+        "action_decoder.rollout_from_current, whatever the decoder was trained with), so the decoder cannot read the "
+        "policy's own past motion from the rollout",
     )
     args = parser.parse_args(argv)
     for path in args.policy:
