@@ -2,6 +2,7 @@
 
     python benchmarks/on_policy_action_error.py --out error.json \
         --policy outputs/wm32/train/future_10_instruction/checkpoints/last/pretrained_model [--policy ...]
+    python benchmarks/on_policy_action_error.py --report error.json    # its phase report again
 
 Behaviour cloning is fitted on the oracle's states (the demos); a policy whose own actions take it elsewhere is then
 judged on states it never saw. This measures both, with the oracle (`lerobot_slotwm.sim.oracle`) as the label:
@@ -52,6 +53,8 @@ from lerobot_slotwm.sim.oracle import ScriptedOracle
 DRIVERS = ("oracle", "policy")
 FIRST_STEPS = 10
 MOVING_MM = 1.0  # the direction agreement counts steps where both actions are longer than this
+PHASES = ((0, 10), (10, 30), (30, 200))  # the phase report's step ranges
+STEP_INDICES = (0, 1, 2, 4, 8)  # and its single steps
 
 
 class LoadedPolicy:
@@ -117,14 +120,18 @@ def rms_mm(actions: np.ndarray) -> float:
     return 1000 * float(np.sqrt(np.mean(actions**2)))
 
 
+def direction_cosine(policy: np.ndarray, oracle: np.ndarray) -> float:
+    """Mean cosine between the (N, 2) actions' directions over the steps where both move (NaN if none does)."""
+    norms = np.linalg.norm(policy, axis=1) * np.linalg.norm(oracle, axis=1)
+    moving = norms > MOVING_MM**2 / 1e6
+    return float(((policy * oracle).sum(axis=1)[moving] / norms[moving]).mean()) if moving.any() else float("nan")
+
+
 def summarise(episodes: list[dict]) -> dict:
     """Pooled over all steps of all episodes (and over each episode's first FIRST_STEPS, where the policy's states
     are still close to the oracle's), in millimetres; the direction agreement where both actions move."""
     policy = np.concatenate([episode["policy"] for episode in episodes])
     oracle = np.concatenate([episode["oracle"] for episode in episodes])
-    norms = np.linalg.norm(policy, axis=1) * np.linalg.norm(oracle, axis=1)
-    moving = norms > MOVING_MM**2 / 1e6
-    cosine = (policy * oracle).sum(axis=1)[moving] / norms[moving]
     return {
         "episodes": len(episodes),
         "steps": len(policy),
@@ -135,7 +142,7 @@ def summarise(episodes: list[dict]) -> dict:
         ),
         "oracle_action_rms_mm": rms_mm(oracle),
         "policy_action_rms_mm": rms_mm(policy),
-        "direction_cosine_mean": float(cosine.mean()),
+        "direction_cosine_mean": direction_cosine(policy, oracle),
         "per_episode_steps": [len(episode["policy"]) for episode in episodes],
         "per_episode_success": [episode["success"] for episode in episodes],
     }
@@ -175,10 +182,60 @@ def save_steps(path: Path, steps: dict) -> None:
     np.savez_compressed(path, **arrays)
 
 
+def load_steps(path: Path) -> dict:
+    """`save_steps`' file -> per driver, the episodes as `run_batch` returns them."""
+    arrays = np.load(path)
+    steps = {}
+    for driver in DRIVERS:
+        policy, oracle = arrays[f"{driver}_policy_actions"], arrays[f"{driver}_oracle_actions"]
+        bounds = [*arrays[f"{driver}_episode_starts"], len(policy)]
+        steps[driver] = [
+            {"policy": policy[start:end], "oracle": oracle[start:end], "success": bool(success)}
+            for start, end, success in zip(bounds[:-1], bounds[1:], arrays[f"{driver}_success"], strict=True)
+        ]
+    return steps
+
+
+def phase_report(steps: dict) -> str:
+    """Pooled numbers are dominated by the long failed episodes (200 steps each), so: per driver, the error, both RMS
+    actions and the direction cosine over steps 0-9, 10-29 and 30-199 of the successful and of the failed episodes;
+    then the error / the policy's RMS action at a few step indices of every episode (step 0's state is the same for
+    both drivers: the same seed)."""
+    lines = []
+    for driver in DRIVERS:
+        runs = steps[driver]
+        lines.append(f"  {driver} drives: success {np.mean([run['success'] for run in runs]):.2f} of {len(runs)}")
+        for outcome in (True, False):
+            chosen = [run for run in runs if run["success"] == outcome]
+            for low, high in PHASES:
+                policy = np.concatenate([np.zeros((0, 2))] + [run["policy"][low:high] for run in chosen])
+                oracle = np.concatenate([np.zeros((0, 2))] + [run["oracle"][low:high] for run in chosen])
+                label = f"{'succeeded' if outcome else 'failed':9s} ({len(chosen):3d}) steps {low}-{high - 1}"
+                numbers = (
+                    f"{len(policy):6d} steps  error {rms_mm(policy - oracle):5.1f} mm  policy {rms_mm(policy):5.1f}  "
+                    f"oracle {rms_mm(oracle):5.1f}  cosine {direction_cosine(policy, oracle):6.3f}"
+                    if len(policy)
+                    else "no steps"
+                )
+                lines.append(f"    {label:34s} {numbers}")
+    for driver in DRIVERS:
+        cells = []
+        for index in STEP_INDICES:
+            at = [run for run in steps[driver] if len(run["policy"]) > index]
+            policy = np.array([run["policy"][index] for run in at])
+            oracle = np.array([run["oracle"][index] for run in at])
+            cells.append(f"step {index}: {rms_mm(policy - oracle):4.1f} / {rms_mm(policy):4.1f}")
+        lines.append(f"  {driver} drives, error / policy's action (mm): " + "  ".join(cells))
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--policy", type=Path, action="append", required=True, help="a pretrained_model folder")
-    parser.add_argument("--out", type=Path, required=True, help="JSON file to write (one entry per --policy)")
+    parser.add_argument("--policy", type=Path, action="append", help="a pretrained_model folder")
+    parser.add_argument("--out", type=Path, help="JSON file to write (one entry per --policy)")
+    parser.add_argument(
+        "--report", type=Path, help="measure nothing: print the phase report of an earlier run's --out JSON"
+    )
     parser.add_argument("--episodes", type=int, default=50, help="episodes per policy and driver (default: 50)")
     parser.add_argument("--batch-size", type=int, default=10, help="envs side by side (default: 10)")
     parser.add_argument("--seed", type=int, default=1000000, help="first episode's seed, lerobot-eval's --seed")
@@ -193,6 +250,14 @@ def main(argv: list[str] | None = None) -> None:
         "policy's own past motion from the rollout",
     )
     args = parser.parse_args(argv)
+    if args.report:
+        if args.policy or args.out:
+            parser.error("--report prints an earlier run's numbers: give it without --policy and --out")
+        for result in json.loads(args.report.read_text()):
+            print(f"{result['steps_file']}\n{phase_report(load_steps(result['steps_file']))}")
+        return
+    if not args.policy or not args.out:
+        parser.error("give --policy (one or more) and --out, or --report")
     for path in args.policy:
         if not (path / "config.json").exists():
             parser.error(f"--policy {path} has no config.json: pass a .../pretrained_model folder")
@@ -218,6 +283,7 @@ def main(argv: list[str] | None = None) -> None:
                 f"direction cosine {row['direction_cosine_mean']:.3f}) over {row['steps']} steps, "
                 f"success {row['success_rate']:.3f}"
             )
+        print(phase_report(steps))
 
 
 if __name__ == "__main__":
