@@ -2,7 +2,7 @@
 # Session 36: decoders whose world-model rollout starts from the current slots alone
 # (--policy.action_decoder.rollout_from_current=true), on session 32's residual world model and recipe32's slots:
 # `slotwm-data imagine --from-current`, then session 33's decoder command (today's configs/cpu/action_decoder.json,
-# the instruction token, 10,000 steps) and lerobot-eval at seen 0.05, 200 episodes from seed 1000000.
+# the instruction token, 10,000 steps) and lerobot-eval at seen 0.05, 200 episodes from seed 1000000 (session 33's wm33_columns.sh).
 # Env: ROW (folder name under outputs/wm32/{train,eval}), NUM_FUTURE, EPISODES (default 200), VENV (a venv with
 # lerobot; this checkout's code is put first on PYTHONPATH).
 set -e
@@ -24,9 +24,4 @@ if [ ! -d $O/train/$ROW/checkpoints/010000/pretrained_model ]; then
     --policy.action_decoder.rollout_from_current=true --steps=10000
 fi
 date
-[ -f $O/eval/$ROW/seen_0.05/eval_info.json ] || time $B/lerobot-eval \
-  --policy.path=$O/train/$ROW/checkpoints/last/pretrained_model --env.type=language_table \
-  --env.observation_height=64 --env.observation_width=64 --env.task=block2block --env.blocks=4 \
-  --env.success_threshold=0.05 --env.episode_length=200 --seed=1000000 --eval.n_episodes=${EPISODES:-200} \
-  --eval.batch_size=10 --eval.use_async_envs=true --output_dir=$O/eval/$ROW/seen_0.05
-date
+VENV=${VENV:-/tmp/ci9/.venv} bash "$(dirname "$0")/../session33/wm33_columns.sh" seen_0.05:block2block:4:0.05
