@@ -1,9 +1,9 @@
 #!/bin/bash
 # Session 33: more columns of one decoder of wm33.sh, 200 episodes each (reproduce_table1.py's evaluation command).
-# Env: ROW (default future_1_instruction), VENV (default /tmp/ci/.venv), then the columns as arguments: name:task:blocks:threshold, e.g.
+# Env: ROW (default future_1_instruction), VENV (default /tmp/ci/.venv), O (default outputs/wm32), then the columns as arguments: name:task:blocks:threshold, e.g.
 #   bash wm33_columns.sh t1_pole:block2pole:4:0.05 unseen_blocks:block2block:4-unseen:0.05
 set -e
-O=/work/main/outputs/wm32 B=${VENV:-/tmp/ci/.venv}/bin
+O=${O:-/work/main/outputs/wm32} B=${VENV:-/tmp/ci/.venv}/bin
 export HF_HUB_OFFLINE=1 MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=17179869184 OMP_NUM_THREADS=1 OMP_WAIT_POLICY=PASSIVE
 ROW=${ROW:-future_1_instruction}
 for spec in "$@"; do
