@@ -254,7 +254,8 @@ def main(argv: list[str] | None = None) -> None:
         if args.policy or args.out:
             parser.error("--report prints an earlier run's numbers: give it without --policy and --out")
         for result in json.loads(args.report.read_text()):
-            print(f"{result['steps_file']}\n{phase_report(load_steps(result['steps_file']))}")
+            steps_file = args.report.parent / result["steps_file"]  # older runs stored absolute paths
+            print(f"{steps_file}\n{phase_report(load_steps(steps_file))}")
         return
     if not args.policy or not args.out:
         parser.error("give --policy (one or more) and --out, or --report")
@@ -271,8 +272,9 @@ def main(argv: list[str] | None = None) -> None:
         result, steps = measure(
             path, args.episodes, args.batch_size, args.seed, args.action_noise, env_kwargs, args.forget_history
         )
-        result["steps_file"] = str(args.out.with_suffix(f".{index}.npz"))
-        save_steps(Path(result["steps_file"]), steps)
+        steps_file = args.out.with_suffix(f".{index}.npz")
+        result["steps_file"] = steps_file.name  # beside the JSON, so that --report works wherever outputs/ moves
+        save_steps(steps_file, steps)
         results.append(result)
         args.out.write_text(json.dumps(results, indent=2) + "\n")  # after each policy: a long run keeps what it did
         for driver in DRIVERS:
