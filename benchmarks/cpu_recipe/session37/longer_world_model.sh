@@ -6,11 +6,12 @@
 # instruction token, 10,000 steps, session 33's 66.0 % row) and lerobot-eval at seen 0.05 (session 33's wm33_columns.sh).
 # Each stage is skipped when done; an interrupted world-model training resumes from its last checkpoint.
 # Env: STEPS (default 3000), ROW (decoder folder, default future_1_instruction), NUM_FUTURE (default 1),
-# VENV (a venv with lerobot; this checkout's code is put first on PYTHONPATH).
+# VENV (a venv with lerobot; this checkout's code is put first on PYTHONPATH), R (the run whose data/slots and
+# train/savi it reads, default outputs/recipe32; `make recipe RECIPE_OUT=...` makes the same slots).
 set -e
 REPO=$(cd "$(dirname "$0")/../../.." && pwd)
 STEPS=${STEPS:-3000} ROW=${ROW:-future_1_instruction} NUM_FUTURE=${NUM_FUTURE:-1} VENV=${VENV:-/tmp/ci9/.venv}
-R=$REPO/outputs/recipe32 O=$REPO/outputs/wm37_$STEPS B=$VENV/bin
+R=${R:-$REPO/outputs/recipe32} O=$REPO/outputs/wm37_$STEPS B=$VENV/bin
 export PYTHONPATH=$REPO HF_HUB_OFFLINE=1 MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=17179869184 OMP_NUM_THREADS=1 \
   OMP_WAIT_POLICY=PASSIVE
 TRAIN=$O/train/world_model_residual WM=$O/train/world_model_residual/checkpoints/last/pretrained_model
