@@ -14,7 +14,8 @@ STEPS=${STEPS:-3000} ROW=${ROW:-future_1_instruction} NUM_FUTURE=${NUM_FUTURE:-1
 R=${R:-$REPO/outputs/recipe32} O=$REPO/outputs/wm37_$STEPS B=$VENV/bin
 export PYTHONPATH=$REPO HF_HUB_OFFLINE=1 MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=17179869184 OMP_NUM_THREADS=1 \
   OMP_WAIT_POLICY=PASSIVE
-TRAIN=$O/train/world_model_residual WM=$O/train/world_model_residual/checkpoints/last/pretrained_model
+TRAIN=$O/train/world_model_residual
+WM=$TRAIN/checkpoints/last/pretrained_model
 date
 if [ ! -d $TRAIN/checkpoints/$(printf %06d $STEPS)/pretrained_model ]; then
   if [ -f $WM/train_config.json ]; then
