@@ -8,10 +8,10 @@ import argparse
 import logging
 import sys
 
-from . import collect, convert, empty_scene, extract_slots, imagine
+from . import background, collect, convert, empty_scene, extract_slots, imagine
 from .writer import OutputInUseError
 
-COMMAND_MODULES = (convert, collect, empty_scene, extract_slots, imagine)
+COMMAND_MODULES = (convert, collect, background, empty_scene, extract_slots, imagine)
 
 
 def build_parser() -> argparse.ArgumentParser:

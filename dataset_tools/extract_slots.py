@@ -14,6 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from .arguments import add_output_arguments, output_target
+from .background import MIN_AGREEMENT, agreement
 from .features import ACTION_KEY, EPISODE_SEED_KEY, FPS, IMAGE_KEY, OBJECT_LOCATIONS_KEY, STATE_KEY
 from .source import open_source_dataset
 from .writer import OutputTarget, ResumableDatasetWriter
@@ -62,7 +63,8 @@ def extract_slots(
         )
     if source.meta.fps != FPS:
         raise ValueError(f"{source.root}: fps is {source.meta.fps}, Language-Table datasets are {FPS} fps")
-    if savi.config.num_conditioned_slots:
+    reads_positions = bool(savi.config.num_conditioned_slots) and not savi.config.first_slots_from_pixels
+    if reads_positions:
         if OBJECT_LOCATIONS_KEY not in source.meta.features:
             raise ValueError(
                 f"{source.root}: the SAVi of {savi_checkpoint} starts from the objects' image positions, but the "
@@ -89,9 +91,11 @@ def extract_slots(
                     for e in batch
                 ]
                 first_positions = None
-                if savi.config.num_conditioned_slots:
+                if reads_positions:
                     first_positions = torch.stack([ep[0][OBJECT_LOCATIONS_KEY] for ep in samples])
                 videos = [[s[image_key] for s in ep] for ep in samples]
+                if first == writer.cursor:
+                    check_background(savi, savi_checkpoint, source.root, videos)
                 slots = _encode_episodes(savi, videos, first_positions, device, torch)
                 for episode_samples, episode_slots in zip(samples, slots, strict=True):
                     writer.add_episode("train", frames_with(episode_samples, SLOTS_KEY, episode_slots, features))
@@ -103,8 +107,8 @@ def extract_slots(
 def _encode_episodes(savi, episodes: list[list], first_positions, device: str, torch) -> list[np.ndarray]:
     """Run SAVi over several whole episodes at once, frame by frame. Longest first, the batch shrinks as episodes
     end: no slots of padding frames (a batch's longest episode is often twice its mean). `first_positions`
-    (E, n, 2): a conditioned SAVi's first-frame object positions. Returns one (T_e, K, D) float32 array per episode,
-    in the given order."""
+    (E, n, 2): a conditioned SAVi's first-frame object positions (one that finds them in the pixels needs none).
+    Returns one (T_e, K, D) float32 array per episode, in the given order."""
     from lerobot_slotwm.nn.pixels import to_savi_range
 
     order = sorted(range(len(episodes)), key=lambda e: len(episodes[e]), reverse=True)
@@ -112,7 +116,8 @@ def _encode_episodes(savi, episodes: list[list], first_positions, device: str, t
     per_frame = []
     with torch.no_grad():
         positions = None if first_positions is None else first_positions[order].to(device)
-        state = savi.initial_state(len(order), positions)
+        first_frames = to_savi_range(torch.stack([episodes[e][0] for e in order]).to(device))
+        state = savi.initial_state(len(order), positions, first_frames)
         for t in range(lengths[0]):
             active = sum(length > t for length in lengths)
             state = state.first(active)
@@ -123,6 +128,26 @@ def _encode_episodes(savi, episodes: list[list], first_positions, device: str, t
     for rank, e in enumerate(order):
         by_episode[e] = np.stack([per_frame[t][rank] for t in range(lengths[rank])])
     return by_episode
+
+
+def check_background(savi, savi_checkpoint: str, root, videos: list[list]) -> None:
+    """Refuse a SAVi whose static slot draws another scene than these frames show (another camera, another table):
+    its slots of them would be meaningless. `videos` are the first episodes' frames, (3, H, W) floats in [0, 1]."""
+    if not savi.config.static_slot_background:
+        return
+    import torch
+
+    from lerobot_slotwm.nn.pixels import frames_to_uint8, from_savi_range
+
+    frames = frames_to_uint8(torch.stack([frame for video in videos for frame in video]))
+    shown = agreement(frames, frames_to_uint8(from_savi_range(savi.background.cpu())))
+    if shown < MIN_AGREEMENT:
+        raise ValueError(
+            f"{root}: its frames show the empty scene that the SAVi of {savi_checkpoint} draws at only "
+            f"{100 * shown:.0f} % of their pixels (frames of the scene it trained on: {100 * MIN_AGREEMENT:.0f} % or "
+            f"more): that SAVi was trained on another camera or scene; train one on this dataset's frames "
+            f"(`slotwm-data background` estimates its empty scene)"
+        )
 
 
 def frames_with(samples: list[dict], new_key: str, values: np.ndarray, features: dict) -> list[dict]:

@@ -55,10 +55,12 @@ class SlotWMConfig(PreTrainedConfig):
             instead of rolling the world model out at every step (same values, checked on the first batch). Not a
             policy input: the env has no such observation.
         object_locations_key: the per-frame image positions of the blocks and the pusher ((row, column) in [0, 1],
-            one row per object) that a conditioned SAVi (`--policy.savi.num_conditioned_slots`) starts from:
-            `slotwm-data collect` records them and our env returns them; Google's recordings do not have them.
+            one row per object) that a conditioned SAVi (`--policy.savi.num_conditioned_slots`) starts from unless it
+            finds them in the pixels (`--policy.savi.first_slots_from_pixels`): simulator state, which `slotwm-data
+            collect` records and our env returns with `--env.object_locations=true`; Google's recordings lack it.
         text_encoder: Hugging Face sentence encoder by name or local folder (frozen; not stored in checkpoints).
-        background_image: a PNG of the empty scene at SAVi's image size (`slotwm-data empty-scene`), the picture
+        background_image: a PNG of the empty scene at SAVi's image size (`slotwm-data background` estimates it from
+            a dataset's frames, `slotwm-data empty-scene` renders our simulator's), the picture
             the static slot of a SAVi with `savi.static_slot_background` draws. Read when that SAVi trains from
             scratch; its checkpoints keep the picture, so stages and fine-tunes from them leave this out.
         savi, world_model, action_decoder: the three models' sizes and variants.
@@ -161,6 +163,11 @@ class SlotWMConfig(PreTrainedConfig):
     # --- features ---------------------------------------------------------------------------------------------------
 
     @property
+    def reads_object_locations(self) -> bool:
+        """Whether SAVi starts from given object positions (simulator state), not from the first frame's pixels."""
+        return bool(self.savi.num_conditioned_slots) and not self.savi.first_slots_from_pixels
+
+    @property
     def image_shape(self) -> tuple[int, int, int]:
         return (3, self.savi.image_size, self.savi.image_size)
 
@@ -209,14 +216,20 @@ class SlotWMConfig(PreTrainedConfig):
                 self.image_key: PolicyFeature(type=FeatureType.VISUAL, shape=self.image_shape),
             }
         num_conditioned = self.savi.num_conditioned_slots
-        if num_conditioned:
+        if not self.reads_object_locations:
+            # Datasets recorded in our simulator hold them, but this policy reads pixels: not declaring them as an
+            # input keeps lerobot-eval from asking an env (or a robot) for simulator state.
+            self.input_features = {
+                key: feature for key, feature in self.input_features.items() if key != self.object_locations_key
+            }
+        else:
             positions = features.get(self.object_locations_key)
             if positions is None:
                 raise ValueError(
                     f"--policy.savi.num_conditioned_slots={num_conditioned} starts SAVi from the objects' image "
                     f"positions, but the dataset has no {self.object_locations_key!r} "
-                    "(only `slotwm-data collect` records it); "
-                    f"use --policy.savi.num_conditioned_slots=0 for datasets without it"
+                    "(only `slotwm-data collect` records it); for datasets without it, find them in the first frame "
+                    "(--policy.savi.first_slots_from_pixels=true) or use --policy.savi.num_conditioned_slots=0"
                 )
             if tuple(positions.shape) != (num_conditioned, 2):
                 raise ValueError(

@@ -4,9 +4,10 @@
         --env.success_threshold=0.075 --eval.n_episodes=200 --eval.batch_size=8
 
 LeRobot sees the env through `pixels={"rgb": HWC uint8}` and `agent_pos` (effector xy + effector target xy), which
-its `preprocess_observation` turns into `observation.images.rgb` and `observation.state`, and `object_locations`
-(where each block and the pusher are in the image), which it passes on as `observation.object_locations` (a
-conditioned SAVi starts from the first frame's; LeRobot's own policies ignore it unless trained on it). The
+its `preprocess_observation` turns into `observation.images.rgb` and `observation.state`: what a real robot's camera
+and encoders give. With `--env.object_locations=true` it also returns simulator state, `object_locations` (where
+each block and the pusher are in the image), passed on as `observation.object_locations`, for a SAVi conditioned on
+given positions (`--policy.savi.first_slots_from_pixels=false`); such a policy cannot run outside this simulator. The
 simulator's other keys (the original's `rgb`, `instruction`, ...) are filtered out here: LeRobot would otherwise pass
 them on to the policy as float tensors. The instruction reaches the policy as the `task` string (lerobot-eval
 reads `task_description`), and with `--env.instruction_state=true` also as `environment_state`, its frozen sentence
@@ -33,7 +34,9 @@ from lerobot_slotwm.sim.blocks import BLOCK_SETS
 from lerobot_slotwm.sim.env import LanguageTableEnv
 from lerobot_slotwm.sim.tasks import FAMILIES
 
-LEROBOT_OBSERVATION_KEYS = ("pixels", "agent_pos", "object_locations")
+LEROBOT_OBSERVATION_KEYS = ("pixels", "agent_pos")
+OBJECT_LOCATIONS = "object_locations"
+OBJECT_LOCATIONS_FEATURE = f"{OBS_STR}.{OBJECT_LOCATIONS}"
 TEXT_ENCODER_FLAG = "--env.text_encoder"
 
 
@@ -50,12 +53,12 @@ class InstructionState(gym.ObservationWrapper):
         return {**observation, ENV_STATE_KEY: self._states(self.env.unwrapped.task_description)}
 
 
-def make_language_table_env(text_encoder: str | None = None, **gym_kwargs) -> gym.Env:
+def make_language_table_env(text_encoder: str | None = None, object_locations: bool = False, **gym_kwargs) -> gym.Env:
     """Build one env as LeRobot sees it. A module-level function, so that AsyncVectorEnv's forkserver workers can
     unpickle it: the worker imports this module (and so our simulator) itself, no gym registry needed, and loads
     the `text_encoder` (if any) by its name."""
     env = LanguageTableEnv(**gym_kwargs)
-    keys = list(LEROBOT_OBSERVATION_KEYS)
+    keys = [*LEROBOT_OBSERVATION_KEYS, *([OBJECT_LOCATIONS] if object_locations else [])]
     if text_encoder is not None:
         env, keys = InstructionState(env, text_encoder), [*keys, ENV_STATE_KEY]
     return FilterObservation(env, filter_keys=keys)
@@ -77,6 +80,9 @@ class LanguageTableEnvConfig(EnvConfig):
         writes, for LeRobot's ACT and Diffusion Policy.
     text_encoder: hub name or local folder of that encoder; loaded when the config is made, so a bad one fails
         before any env starts.
+    object_locations: also observe `object_locations` (LeRobot: `observation.object_locations`), each block's and
+        the pusher's (row, column) in the image read from the simulator: simulator state, for a SAVi conditioned on
+        given positions. Off by default: the policy then sees what a real robot has.
     """
 
     task: str | None = "block2block"
@@ -89,6 +95,7 @@ class LanguageTableEnvConfig(EnvConfig):
     render_mode: str = "rgb_array"
     instruction_state: bool = False
     text_encoder: str = DEFAULT_INSTRUCTION_ENCODER
+    object_locations: bool = False
     features: dict[str, PolicyFeature] = field(
         default_factory=lambda: {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(2,))}
     )
@@ -97,7 +104,6 @@ class LanguageTableEnvConfig(EnvConfig):
             ACTION: ACTION,
             "agent_pos": OBS_STATE,
             "pixels/rgb": f"{OBS_IMAGES}.rgb",
-            "object_locations": f"{OBS_STR}.object_locations",
         }
     )
 
@@ -113,9 +119,11 @@ class LanguageTableEnvConfig(EnvConfig):
                 f"--env.fps={self.fps}: the simulator is controlled at 10 Hz (24 physics sub-steps per step)"
             )
         self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(4,))
-        self.features["object_locations"] = PolicyFeature(
-            type=FeatureType.STATE, shape=(len(BLOCK_SETS[self.blocks]) + 1, 2)
-        )
+        if self.object_locations:
+            self.features[OBJECT_LOCATIONS] = PolicyFeature(
+                type=FeatureType.STATE, shape=(len(BLOCK_SETS[self.blocks]) + 1, 2)
+            )
+            self.features_map[OBJECT_LOCATIONS] = OBJECT_LOCATIONS_FEATURE
         self.features["pixels/rgb"] = PolicyFeature(
             type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
         )
@@ -125,8 +133,13 @@ class LanguageTableEnvConfig(EnvConfig):
             self.features_map[ENV_STATE_KEY] = OBS_ENV_STATE
 
     def check_policy_inputs(self, policy_input_features: dict[str, PolicyFeature]) -> None:
-        """Refuse a policy whose `observation.environment_state` this env does not give it, or not at its length
-        (the policy would otherwise fail at its first step with a bare matrix-shape error)."""
+        """Refuse a policy whose `observation.environment_state` or `observation.object_locations` this env does not
+        give it, or not at its length (the policy would otherwise fail at its first step with a bare shape error)."""
+        if OBJECT_LOCATIONS_FEATURE in policy_input_features and not self.object_locations:
+            raise ValueError(
+                f"The policy reads {OBJECT_LOCATIONS_FEATURE} (simulator state: where the blocks and the pusher are); "
+                "pass --env.object_locations=true to evaluate it in our simulator (no real robot gives it)"
+            )
         wanted = policy_input_features.get(OBS_ENV_STATE)
         if wanted is None:
             return
@@ -169,7 +182,10 @@ class LanguageTableEnvConfig(EnvConfig):
     def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:
         """Like LeRobot's default, but with our own picklable constructor instead of a gym id (see above)."""
         text_encoder = self.text_encoder if self.instruction_state else None
-        make_one = functools.partial(make_language_table_env, text_encoder=text_encoder, **self.gym_kwargs)
+        make_one = functools.partial(
+            make_language_table_env, text_encoder=text_encoder, object_locations=self.object_locations,
+            **self.gym_kwargs,
+        )  # fmt: skip
         autoreset = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
         if use_async_envs and n_envs > 1:
             vec = gym.vector.AsyncVectorEnv([make_one] * n_envs, context="forkserver", **autoreset)

@@ -40,10 +40,13 @@ from lerobot_slotwm.nn.text_encoder import FrozenTextEncoder
 # True while `from_pretrained` builds the policy: the weights then come from the checkpoint, not from init_from.
 _loading_pretrained = contextvars.ContextVar("slotwm_loading_pretrained", default=False)
 
-# SAVi fields that shape no weight (the clips it saw, its loss, its tracking prior's width): a fine-tune may change
+# SAVi fields that shape no weight (the clips it saw, its loss, its tracking prior's width, where its first slots
+# start): a fine-tune may change
 # them, and a later stage takes them from its init_from checkpoint, so its configs need not repeat them and its
 # saved config says how SAVi trained.
-SAVI_TRAINING_FIELDS = ("clip_len", "saturation_loss_weight", "foreground_loss_weight", "tracking_width")
+SAVI_TRAINING_FIELDS = (
+    "clip_len", "saturation_loss_weight", "foreground_loss_weight", "tracking_width", "first_slots_from_pixels",
+)  # fmt: skip
 # How far (relative to the slots' largest magnitude) a stored rollout may be from a live one: batching changes the
 # float rounding, another world model changes far more.
 IMAGINED_TOLERANCE = 1e-4
@@ -204,8 +207,8 @@ class SlotWMPolicy(PreTrainedPolicy):
 
     def _savi_loss(self, batch):
         video = to_savi_range(batch[self.config.image_key])  # (B, clip_len, 3, H, W)
-        positions = batch[self.config.object_locations_key] if self.config.savi.num_conditioned_slots else None
-        out = self.savi(video, positions)  # its per-frame reconstruction_loss and position_loss terms, and their sum
+        # its per-frame reconstruction_loss and position_loss terms, and their sum
+        out = self.savi(video, self._given_positions(batch))
         is_pad = batch.get(f"{self.config.image_key}_is_pad")
         loss = _masked_mean(out["frame_loss"], is_pad)
         logs = {"recon_loss": _masked_mean(out["recon_error"], is_pad).item()}
@@ -255,9 +258,10 @@ class SlotWMPolicy(PreTrainedPolicy):
                 f"{self.config.image_key!r}; render the env at that size "
                 f"(--env.observation_height={size} --env.observation_width={size})"
             )
+        image = to_savi_range(frame)
         if self._savi_state is None:
-            self._savi_state = self.savi.initial_state(frame.shape[0], self._first_object_locations(batch))
-        slots, _, self._savi_state = self.savi.step(to_savi_range(frame), self._savi_state)
+            self._savi_state = self.savi.initial_state(frame.shape[0], self._given_positions(batch), image)
+        slots, _, self._savi_state = self.savi.step(image, self._savi_state)
         history_len = self.config.world_model.history
         if not self._slot_history:
             self._slot_history = [slots] * history_len
@@ -268,15 +272,18 @@ class SlotWMPolicy(PreTrainedPolicy):
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         return self.predict_action_chunk(batch)[:, 0]
 
-    def _first_object_locations(self, batch: dict[str, Tensor]) -> Tensor | None:
-        if not self.config.savi.num_conditioned_slots:
+    def _given_positions(self, batch: dict[str, Tensor]) -> Tensor | None:
+        """The objects' image positions a conditioned SAVi starts from (the first frame's at inference, every frame's
+        in a training clip), for a SAVi that does not find them in the pixels itself; else None."""
+        savi = self.config.savi
+        if not savi.num_conditioned_slots or savi.first_slots_from_pixels:
             return None
         key = self.config.object_locations_key
         if key not in batch:
             raise ValueError(
-                "This policy's SAVi starts from the objects' image positions in the first frame, "
-                f"but the observation has no "
-                f"{key!r} (it has {sorted(batch)}); evaluate it in an env that returns them (--env.type=language_table)"
+                "This policy's SAVi starts from the objects' image positions in the first frame (simulator state), "
+                f"but the observation has no {key!r} (it has {sorted(batch)}); evaluate it in an env that returns "
+                "them (--env.type=language_table --env.object_locations=true)"
             )
         return batch[key]
 

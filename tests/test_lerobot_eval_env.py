@@ -67,6 +67,33 @@ def test_env_config_features_match_what_lerobot_maps():
     assert features["observation.images.rgb"].shape == (3, 96, 128)
     assert features["observation.state"].shape == (4,)
     assert features["action"].shape == (2,)
+    # Simulator state only when asked for: by default the policy sees what a real robot gives.
+    assert "observation.object_locations" not in features
+    asked = env_to_policy_features(LanguageTableEnvConfig(blocks="8", object_locations=True))
+    assert asked["observation.object_locations"].shape == (9, 2)
+
+
+def test_a_policy_that_reads_object_locations_needs_the_env_flag_and_gets_them_from_the_worker():
+    from lerobot.configs import FeatureType, PolicyFeature
+
+    wanted = {"observation.object_locations": PolicyFeature(type=FeatureType.STATE, shape=(5, 2))}
+    with pytest.raises(
+        ValueError, match=r"reads observation.object_locations \(simulator state.*--env.object_locations=true"
+    ):
+        LanguageTableEnvConfig().check_policy_inputs(wanted)
+    config = LanguageTableEnvConfig(object_locations=True, observation_height=32, observation_width=32)
+    config.check_policy_inputs(wanted)
+    for asked, env_config in (
+        (False, LanguageTableEnvConfig(observation_height=32, observation_width=32)),
+        (True, config),
+    ):
+        envs = env_config.create_envs(n_envs=1)["language_table"][0]
+        try:
+            observation, _ = envs.reset(seed=0)
+        finally:
+            envs.close()
+        assert ("object_locations" in observation) == asked
+        assert set(observation) - {"object_locations"} == {"pixels", "agent_pos"}
 
 
 def test_latency_times_a_chunking_policys_model_call_apart_from_its_queued_actions(act_checkpoint, tmp_path, capsys):

@@ -449,3 +449,48 @@ def test_the_foreground_weight_counts_an_error_off_the_empty_scene_more_than_one
             assert on_square == pytest.approx(on_board)
     with pytest.raises(ValueError, match="foreground_loss_weight needs static_slot_background=True"):
         tiny_config(foreground_loss_weight=1.0).validate()
+
+
+# --- first slots found in the pixels ------------------------------------------------------------------------------
+
+
+def pixel_located_savi() -> SAVi:
+    """Two blocks (the red and the blue square) and a 'pusher', found in the first frame against a grey background."""
+    torch.manual_seed(0)
+    config = tiny_config(num_slots=4, num_conditioned_slots=3, static_learned_slots=True, static_slot_background=True,
+                         position_tracking=True, first_slots_from_pixels=True)  # fmt: skip
+    model = SAVi(config)
+    model.set_background(torch.full((3, 16, 16), -0.5))  # moving_squares_video's background
+    return model
+
+
+def test_first_slots_from_pixels_start_where_the_first_frame_shows_the_objects():
+    from lerobot_slotwm.nn.locate_objects import locate_objects
+
+    model = pixel_located_savi()
+    video = moving_squares_video(2, 3, 16)
+    later_frame_changed = video.clone()
+    later_frame_changed[:, 2] = 1.0
+    with torch.no_grad():
+        found = locate_objects(video[:, 0], model.background, num_blocks=2)
+        # No positions given: the red, then the blue square (hue order) are where the first frame shows them.
+        assert torch.allclose(found[:, :2], square_positions(video)[:, 0], atol=1e-5)
+        state = model.initial_state(2, first_frame=video[:, 0])
+        assert torch.equal(state.positions, found)
+        out = model(video)  # training needs no positions either
+        assert out["slots"].shape == (2, 3, 4, 16) and torch.isfinite(out["loss"])
+        assert torch.allclose(out["slots"][:, 0], model.encode(later_frame_changed)[:, 0])
+        moved = video.roll(4, dims=-1)  # the same scene 4 px to the right starts elsewhere
+        assert not torch.allclose(model.encode(moved)[:, 0, :3], out["slots"][:, 0, :3], atol=1e-4)
+
+
+def test_first_slots_from_pixels_need_the_frame_a_background_and_no_position_loss():
+    with pytest.raises(
+        ValueError, match="This SAVi finds its first slots in the video's first frame: pass first_frame"
+    ):
+        pixel_located_savi().initial_state(1)
+    with pytest.raises(ValueError, match="first_slots_from_pixels .* needs static_slot_background=True"):
+        tiny_config(num_conditioned_slots=2, first_slots_from_pixels=True).validate()
+    with pytest.raises(ValueError, match="reads no object positions, but position_loss_weight=1.0 trains on them"):
+        tiny_config(num_conditioned_slots=2, static_learned_slots=True, static_slot_background=True,
+                    first_slots_from_pixels=True, position_loss_weight=1.0).validate()  # fmt: skip

@@ -1,6 +1,9 @@
-"""The whole pipeline through the commands a user types: collect -> lerobot-train (savi, twice) -> extract-slots ->
-lerobot-train (world_model) -> lerobot-train (action_decoder) -> lerobot-eval on our simulator. Tiny sizes, a few
-steps each: this checks that the pieces fit together, not that the policy is good (that is a benchmark)."""
+"""The whole pipeline through the commands a user types, on the route of a user with Google's recordings: RLDS
+shards -> convert -> background (the empty scene from the frames) -> lerobot-train (savi, twice) -> extract-slots ->
+lerobot-train (world_model) -> imagine -> lerobot-train (action_decoder) -> lerobot-eval on our simulator, whose env
+gives the policy nothing but the frame, the robot state and the instruction. Tiny sizes, a few steps each: this
+checks that the pieces fit together, not that the policy is good (that is a benchmark). The shards hold our
+simulator's frames at Google's aspect ratio (convert resizes them), so that the background estimate sees a board."""
 
 import json
 import sys
@@ -9,10 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from rlds_fixture import FixtureEpisode, write_rlds_dataset
 
 from lerobot_slotwm.pipeline.commands import CPU_CONFIGS
 
 SIZE = 32
+IMAGE = "observation.images.rgb"
 # configs/cpu/ conditions 5 slots on the 4 blocks and the pusher: one more for the rest of the scene.
 NUM_SLOTS = 6
 BIN = Path(sys.executable).parent
@@ -49,37 +54,68 @@ def train(commands, stage: str, dataset_root: Path, output_dir: Path, *extra: st
     return checkpoint
 
 
+def simulator_episodes(count: int, steps: int, height: int, width: int) -> list[FixtureEpisode]:
+    """Episodes of our simulator under random actions, stored as Google's recordings store theirs."""
+    from lerobot_slotwm.sim.env import LanguageTableEnv
+
+    env = LanguageTableEnv(task="block2block", blocks="4", render_height=height, render_width=width)
+    rng = np.random.default_rng(0)
+    episodes = []
+    try:
+        for seed in range(count):
+            observation, info = env.reset(seed=seed)
+            images, actions, effector, target = [], [], [], []
+            for _ in range(steps):
+                action = rng.uniform(-0.03, 0.03, 2).astype(np.float32)
+                images.append(observation["rgb"])
+                effector.append(observation["effector_translation"])
+                target.append(observation["effector_target_translation"])
+                actions.append(action)
+                observation, *_ = env.step(action)
+            episodes.append(FixtureEpisode(
+                np.stack(images), np.stack(actions), np.stack(effector), np.stack(target),
+                env.task_description.encode("utf-8"),
+            ))  # fmt: skip
+    finally:
+        env.close()
+    return episodes
+
+
 @pytest.fixture(scope="module")
-def oracle_demos(tmp_path_factory, commands) -> Path:
-    root = tmp_path_factory.mktemp("data") / "demos"
+def converted_demos(tmp_path_factory, commands) -> Path:
+    """Google's route: RLDS shards -> `slotwm-data convert` at SAVi's size (the whole frame resized, not cropped)."""
+    folder = tmp_path_factory.mktemp("data")
+    shards = write_rlds_dataset(folder / "tfds", {"train": simulator_episodes(10, 11, 36, 64)}, num_shards=2)
+    root = folder / "demos"
     run(commands, [
-        str(BIN / "slotwm-data"), "collect", "--task=block2block", "--episodes=2", "--max-steps=12", "--keep-failures",
-        "--image-size", str(SIZE), str(SIZE), "--storage=image", "--repo-id=local/demos", f"--root={root}",
+        str(BIN / "slotwm-data"), "convert", str(shards), "--image-size", str(SIZE), str(SIZE), "--storage=image",
+        "--repo-id=local/demos", f"--root={root}",
     ])  # fmt: skip
     return root
 
 
 def test_three_stages_train_with_lerobot_train_and_the_result_runs_in_lerobot_eval(
-    oracle_demos, tmp_path, tiny_t5, commands
+    converted_demos, tmp_path, tiny_t5, commands
 ):
-    # configs/cpu/'s static slot draws the empty scene: the first SAVi reads it, the later stages take it from there.
-    empty_scene = tmp_path / "empty_scene.png"
-    run(
-        commands,
-        [str(BIN / "slotwm-data"), "empty-scene", f"--out={empty_scene}", "--image-size", str(SIZE), str(SIZE)],
-    )
-    first_savi = train(commands, "savi", oracle_demos, tmp_path / "savi", f"--policy.background_image={empty_scene}")
+    # configs/cpu/'s static slot draws the empty scene, estimated from the frames; its SAVi finds the blocks against
+    # it. The first SAVi reads it, the later stages take it from there.
+    empty_scene = tmp_path / "background.png"
+    run(commands, [str(BIN / "slotwm-data"), "background", "--dataset-repo-id=local/demos",
+                   f"--dataset-root={converted_demos}", f"--out={empty_scene}"])  # fmt: skip
+    first_savi = train(commands, "savi", converted_demos, tmp_path / "savi", f"--policy.background_image={empty_scene}")
+    assert json.loads((first_savi / "config.json").read_text())["savi"]["first_slots_from_pixels"]
     # Fine-tuned on longer clips; the later stages' configs keep saying the first clip length, and need not.
     savi = train(
-        commands, "savi_long_clips", oracle_demos, tmp_path / "savi_long", f"--policy.init_from={first_savi}",
+        commands, "savi_long_clips", converted_demos, tmp_path / "savi_long", f"--policy.init_from={first_savi}",
         "--policy.savi.clip_len=4",
     )  # fmt: skip
 
     slots_root = tmp_path / "slots"
     run(commands, [str(BIN / "slotwm-data"), "extract-slots", f"--savi={savi}", "--dataset-repo-id=local/demos",
-         f"--dataset-root={oracle_demos}", "--repo-id=local/slots", f"--root={slots_root}"])  # fmt: skip
+         f"--dataset-root={converted_demos}", "--repo-id=local/slots", f"--root={slots_root}"])  # fmt: skip
+    assert_another_scene_is_refused(commands, savi, tmp_path / "other_scene")
     slots = LeRobotDataset("local/slots", root=slots_root)
-    demos = LeRobotDataset("local/demos", root=oracle_demos)
+    demos = LeRobotDataset("local/demos", root=converted_demos)
     assert slots.meta.total_frames == demos.meta.total_frames
     assert "observation.images.rgb" not in slots.meta.features
     assert tuple(slots[0]["observation.slots"].shape) == (NUM_SLOTS, 16)
@@ -114,6 +150,24 @@ def test_three_stages_train_with_lerobot_train_and_the_result_runs_in_lerobot_ev
     assert info["overall"]["n_episodes"] == 2
 
 
+def assert_another_scene_is_refused(commands, savi: Path, root: Path):
+    """extract-slots refuses a dataset whose frames do not show the empty scene the SAVi draws (another camera)."""
+    image = {"dtype": "image", "shape": (SIZE, SIZE, 3), "names": ["height", "width", "channels"]}
+    other = LeRobotDataset.create("local/other", fps=10, root=root, use_videos=False, features={IMAGE: image})
+    for _ in range(3):
+        other.add_frame({IMAGE: np.full((SIZE, SIZE, 3), (0, 200, 0), np.uint8), "task": "push the red moon"})
+    other.save_episode()
+    other.finalize()
+    out = root.parent / "other_slots"
+    result = commands.run([
+        str(BIN / "slotwm-data"), "extract-slots", f"--savi={savi}", "--dataset-repo-id=local/other",
+        f"--dataset-root={root}", "--repo-id=local/other_slots", f"--root={out}",
+    ])  # fmt: skip
+    assert result.returncode == 1
+    assert "draws at only 0 % of their pixels" in result.stderr and "another camera or scene" in result.stderr
+    assert not out.exists()
+
+
 def assert_imagined_is_the_world_models_rollout(checkpoint: Path, slots: LeRobotDataset, imagined_root: Path):
     """Every frame's stored rollout is the world model's from that frame's window (first frame repeated before the
     episode's start), and the other columns are the slots dataset's."""
@@ -137,7 +191,7 @@ def assert_imagined_is_the_world_models_rollout(checkpoint: Path, slots: LeRobot
         assert torch.equal(frame["action"], slots[t]["action"]) and frame["task"] == slots[t]["task"]
 
 
-def test_imagine_refuses_a_dataset_without_slots_and_writes_nothing(oracle_demos, tmp_path, tiny_t5):
+def test_imagine_refuses_a_dataset_without_slots_and_writes_nothing(converted_demos, tmp_path, tiny_t5):
     from tiny_models import tiny_slotwm_config
 
     from dataset_tools.imagine import imagine_dataset
@@ -149,16 +203,16 @@ def test_imagine_refuses_a_dataset_without_slots_and_writes_nothing(oracle_demos
     world_model.save_pretrained(tmp_path / "world_model")
     target = OutputTarget("local/imagined", tmp_path / "imagined")
     with pytest.raises(ValueError, match=r"has no 'observation.slots' feature.*slotwm-data extract-slots"):
-        imagine_dataset(str(tmp_path / "world_model"), "local/demos", str(oracle_demos), target)
+        imagine_dataset(str(tmp_path / "world_model"), "local/demos", str(converted_demos), target)
     assert not target.root.exists()
 
 
-def test_world_model_stage_on_an_image_dataset_fails_with_a_clear_message(oracle_demos, tmp_path, tiny_t5, commands):
+def test_world_model_stage_on_an_image_dataset_fails_with_a_clear_message(converted_demos, tmp_path, tiny_t5, commands):
     result = commands.run(
         # The dataset is checked before the checkpoint is read: any folder will do as init_from.
         [str(BIN / "lerobot-train"), "--policy.type=slotwm", "--policy.stage=world_model", "--policy.device=cpu",
          f"--policy.init_from={tmp_path}",
-         "--policy.push_to_hub=false", "--dataset.repo_id=local/demos", f"--dataset.root={oracle_demos}",
+         "--policy.push_to_hub=false", "--dataset.repo_id=local/demos", f"--dataset.root={converted_demos}",
          f"--output_dir={tmp_path / 'out'}", "--steps=1", "--num_workers=0", "--wandb.enable=false",
          f"--policy.text_encoder={tiny_t5}", *TINY_SAVI],
     )  # fmt: skip
@@ -186,7 +240,7 @@ def test_episodes_encoded_together_get_the_slots_each_gets_alone_in_their_order(
         assert np.allclose(together, by_itself, atol=1e-6)
 
 
-def test_extract_slots_refuses_frames_of_another_size_than_the_savi_and_writes_nothing(oracle_demos, tmp_path):
+def test_extract_slots_refuses_frames_of_another_size_than_the_savi_and_writes_nothing(converted_demos, tmp_path):
     from lerobot.configs import FeatureType, PolicyFeature
 
     from dataset_tools.extract_slots import extract_slots
@@ -201,5 +255,5 @@ def test_extract_slots_refuses_frames_of_another_size_than_the_savi_and_writes_n
     SlotWMPolicy(config).save_pretrained(tmp_path / "savi16")
     target = OutputTarget("local/slots", tmp_path / "slots")
     with pytest.raises(ValueError, match=r"is 32x32, but the SAVi .* was trained on 16x16 frames.*--image-size 16 16"):
-        extract_slots(str(tmp_path / "savi16"), "local/demos", str(oracle_demos), target)
+        extract_slots(str(tmp_path / "savi16"), "local/demos", str(converted_demos), target)
     assert not target.root.exists()

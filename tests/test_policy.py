@@ -461,6 +461,33 @@ def test_conditioned_policy_starts_from_the_first_frames_object_locations(condit
         policy.select_action({"observation.images.rgb": frames[0], "task": INSTRUCTIONS[:1]})
 
 
+def test_a_policy_whose_savi_finds_the_objects_in_the_pixels_reads_no_simulator_state(tmp_path, tiny_t5):
+    """Trained on a dataset that records the objects' positions, it declares no such input (so lerobot-eval asks no
+    env for them), its stages pass the option on, and it acts on frames and the instruction alone."""
+    savi_config = tiny_savi(num_conditioned_slots=SLOTS - 1, static_learned_slots=True, static_slot_background=True,
+                            position_tracking=True, first_slots_from_pixels=True)  # fmt: skip
+    Image.fromarray(np.full((SIZE, SIZE, 3), 51, dtype=np.uint8)).save(tmp_path / "empty.png")  # savi_batch's board
+    config = dataclasses.replace(
+        make_config("savi", tiny_t5, savi=savi_config), background_image=str(tmp_path / "empty.png")
+    )
+    assert "observation.object_locations" in config.input_features  # what the dataset holds
+    savi = SlotWMPolicy(config)
+    assert "observation.object_locations" not in savi.config.input_features
+    loss, logs = savi.forward(savi_batch())  # no positions in the batch
+    assert torch.isfinite(loss) and set(logs) == {"recon_loss"}
+    savi.save_pretrained(tmp_path / "savi")
+    later = dataclasses.replace(savi_config, first_slots_from_pixels=False)  # a later stage's config need not say it
+    world_model = SlotWMPolicy(make_config("world_model", tiny_t5, init_from=tmp_path / "savi", savi=later))
+    assert world_model.config.savi.first_slots_from_pixels
+    world_model.save_pretrained(tmp_path / "world_model")
+    decoder = SlotWMPolicy(make_config("action_decoder", tiny_t5, init_from=tmp_path / "world_model", savi=later))
+    assert "observation.object_locations" not in decoder.config.input_features
+    decoder.eval().reset()
+    frame = savi_batch(1)["observation.images.rgb"][:, 0]
+    action = decoder.select_action({"observation.images.rgb": frame, "task": INSTRUCTIONS[:1]})
+    assert action.shape == (1, 2) and torch.isfinite(action).all()
+
+
 def test_a_static_slot_background_is_read_from_its_png_and_kept_by_the_checkpoints(tmp_path, tiny_t5):
     savi_config = tiny_savi(num_conditioned_slots=SLOTS - 1, static_learned_slots=True, static_slot_background=True)
     config = make_config("savi", tiny_t5, savi=savi_config)

@@ -17,9 +17,10 @@ module holds the encoder, the frame-by-frame recurrence, the configuration and t
 Images are (B, 3, H, W) floats in [-1, 1] (pixels.py converts).
 
 Options beyond the paper, all off by default: the conditional variant of SAVi (first slots made from the objects'
-first-frame positions), a position read-out loss, reconstruction losses weighted towards coloured or foreground pixels,
-a decoder that draws at a lower resolution, position tracking (each conditioned slot's attention is held near where
-its object was last seen) and static learned slots (which draw the unchanging scene).
+first-frame positions, given or found in the first frame's pixels), a position read-out loss, reconstruction losses
+weighted towards coloured or foreground pixels, a decoder that draws at a lower resolution, position tracking (each
+conditioned slot's attention is held near where its object was last seen) and static learned slots (which draw the
+unchanging scene).
 """
 
 import math
@@ -29,6 +30,7 @@ import torch
 from torch import Tensor, nn
 
 from lerobot_slotwm.nn.broadcast_decoder import SoftPositionEmbedding, SpatialBroadcastDecoder
+from lerobot_slotwm.nn.locate_objects import locate_objects
 from lerobot_slotwm.nn.pixels import from_savi_range
 from lerobot_slotwm.nn.slot_attention import SlotAttention, SlotInitialiser, SlotPredictor, keep_last_slots
 
@@ -103,6 +105,11 @@ class SAViConfig:
     # w times more. The saturation weight counts the coloured blocks but hardly the white-and-grey arm, which is most
     # of FG-ARI's foreground.
     foreground_loss_weight: float = 0.0
+    # Not in the paper, off by default; needs static_slot_background. The conditioned slots start where
+    # `locate_objects` finds the blocks (num_conditioned_slots - 1 of them, in order of hue) and the pusher in the
+    # video's first frame against the static slot's empty scene, not from given positions: SAVi then reads pixels
+    # only, as on Google's recordings or a real robot.
+    first_slots_from_pixels: bool = False
 
     def validate(self) -> None:
         """The options' checks; SlotWMConfig.validate runs them too, where lerobot-train reports errors."""
@@ -166,6 +173,19 @@ class SAViConfig:
                 "SAViConfig.foreground_loss_weight needs static_slot_background=True (it weighs each pixel by its "
                 "difference from the static slot's empty scene)"
             )
+        if self.first_slots_from_pixels:
+            if not self.static_slot_background or self.num_conditioned_slots < 2:
+                raise ValueError(
+                    "SAViConfig.first_slots_from_pixels finds the blocks and the pusher against the static slot's "
+                    "empty scene: it needs static_slot_background=True and num_conditioned_slots >= 2 (the blocks + "
+                    f"the pusher), got static_slot_background={self.static_slot_background}, "
+                    f"num_conditioned_slots={self.num_conditioned_slots}"
+                )
+            if self.position_loss_weight:
+                raise ValueError(
+                    "SAViConfig.first_slots_from_pixels reads no object positions, but position_loss_weight="
+                    f"{self.position_loss_weight} trains on them; set position_loss_weight=0"
+                )
         if self.tracking_width <= 0:
             raise ValueError(f"SAViConfig.tracking_width must be > 0, got {self.tracking_width}")
         if min(self.position_loss_weight, self.saturation_loss_weight, self.foreground_loss_weight) < 0:
@@ -336,13 +356,21 @@ class SAVi(nn.Module):
             raise ValueError("SAVi.set_background needs an image in [-1, 1] (the frames' range)")
         self.background.copy_(image)
 
-    def initial_state(self, batch_size: int, positions: Tensor | None = None) -> SAViState:
+    def initial_state(
+        self, batch_size: int, positions: Tensor | None = None, first_frame: Tensor | None = None
+    ) -> SAViState:
         """The state before a video's first frame: initial slots, zeroed LSTM.
 
         A conditioned SAVi needs `positions` (B, num_conditioned_slots, 2), the objects' (y, x) in [0, 1] in the
-        first frame: its first slots are made from them, the rest are learned. An unconditioned one ignores them.
+        first frame: its first slots are made from them, the rest are learned. With first_slots_from_pixels it finds
+        them in `first_frame` (B, 3, H, W) instead. An unconditioned one ignores both.
         """
-        if self.config.num_conditioned_slots:
+        if self.config.first_slots_from_pixels:
+            if first_frame is None:
+                raise ValueError("This SAVi finds its first slots in the video's first frame: pass first_frame")
+            self._check_images(first_frame, "first frame", expected_ndim=4)
+            positions = locate_objects(first_frame, self.background, self.config.num_conditioned_slots - 1)
+        elif self.config.num_conditioned_slots:
             self._check_positions(positions, batch_size, "positions", (self.config.num_conditioned_slots, 2))
         else:
             positions = None
@@ -373,7 +401,8 @@ class SAVi(nn.Module):
     def encode(self, video: Tensor, positions: Tensor | None = None) -> Tensor:
         """Video (B, T, 3, H, W) -> slots (B, T, K, D), frame after frame from a fresh state.
 
-        `positions` (B, num_conditioned_slots, 2): a conditioned SAVi's first-frame object positions.
+        `positions` (B, num_conditioned_slots, 2): a conditioned SAVi's first-frame object positions (unless it finds
+        them in the first frame itself).
         """
         slots, _, _ = self._encode_with_attention(video, positions)
         return slots
@@ -410,15 +439,15 @@ class SAVi(nn.Module):
     def forward(self, video: Tensor, positions: Tensor | None = None) -> dict[str, Tensor]:
         """Video (B, T, 3, H, W) in [-1, 1] -> slots, attention, reconstruction, masks and the losses.
 
-        `positions` (B, T, num_conditioned_slots, 2): the objects' (y, x) in every frame; a conditioned SAVi
-        starts from frame 0's, the position loss (if weighted) reads all. "recon_error" (B, T) is each frame's
-        `reconstruction_loss`, "position_error" and "tracking_error" (with a position loss) the `position_loss` of
-        the read-out and of the tracked centroids; "frame_loss" (B, T) is their weighted sum, the training loss of
-        each frame, and "loss" its mean. With position tracking, "tracked_positions" (B, T, num_conditioned_slots, 2)
-        are the slots' centroids.
+        `positions` (B, T, num_conditioned_slots, 2): the objects' (y, x) in every frame; a conditioned SAVi starts from
+        frame 0's (one with first_slots_from_pixels from its own finding, needing none), the position loss (if weighted)
+        reads all. "recon_error" (B, T) is each frame's `reconstruction_loss`, "position_error" and "tracking_error"
+        (with a position loss) the `position_loss` of the read-out and of the tracked centroids; "frame_loss" (B, T) is
+        their weighted sum, the training loss of each frame, and "loss" its mean. With position tracking,
+        "tracked_positions" (B, T, num_conditioned_slots, 2) are the slots' centroids.
         """
         config = self.config
-        if config.num_conditioned_slots:
+        if config.num_conditioned_slots and not config.first_slots_from_pixels:
             self._check_positions(
                 positions, video.shape[0], "positions", (video.shape[1], config.num_conditioned_slots, 2)
             )
@@ -455,7 +484,7 @@ class SAVi(nn.Module):
     def _encode_with_attention(self, video: Tensor, positions: Tensor | None) -> tuple[Tensor, Tensor, Tensor | None]:
         """-> slots (B, T, K, D), attention (B, T, K, N), tracked positions (B, T, P, 2) or None."""
         self._check_images(video, "video", expected_ndim=5)
-        state = self.initial_state(video.shape[0], positions)
+        state = self.initial_state(video.shape[0], positions, video[:, 0])
         all_slots, all_attention, all_tracked = [], [], []
         for t in range(video.shape[1]):
             slots, attention, state = self.step(video[:, t], state)

@@ -18,7 +18,6 @@ BIN = Path(sys.executable).parent
 CONFIGS = Path(str(files("lerobot_slotwm") / "configs"))
 CPU_CONFIGS = CONFIGS / "cpu"
 IMAGE_SIZE = 64
-STATIC_SLOT_BACKGROUND_FLAG = "--policy.savi.static_slot_background="
 NUM_FUTURE_FLAG = "--policy.action_decoder.num_future="
 # The decoder that `make recipe` and `make demo` train: configs/cpu/action_decoder.json's (it reads the instruction)
 # with no future step, since on a CPU the world model's rollouts have not yet paid (README, Results).
@@ -91,13 +90,48 @@ def config_value(stage: str, key: str):
     return json.loads((CPU_CONFIGS / f"{stage}.json").read_text())[key]
 
 
-def draws_the_empty_scene(savi_flags: list[str]) -> bool:
-    """Whether configs/cpu/savi.json's SAVi, with these --policy.savi flags on top (the last one wins), has its static
-    slot draw the empty scene (`savi.static_slot_background`): its training then needs the picture."""
+def savi_setting(savi_flags: list[str], field: str):
+    """configs/cpu/savi.json's `policy.savi.<field>` with these --policy.savi flags on top (the last one wins, as
+    for lerobot-train); a flag's value is returned as written."""
+    prefix = f"--policy.savi.{field}="
     for flag in reversed(savi_flags):
-        if flag.startswith(STATIC_SLOT_BACKGROUND_FLAG):
-            return flag[len(STATIC_SLOT_BACKGROUND_FLAG) :].lower() in ("true", "1", "yes")
-    return bool(config_value("savi", "policy")["savi"].get("static_slot_background"))
+        if flag.startswith(prefix):
+            return flag[len(prefix) :]
+    return config_value("savi", "policy")["savi"].get(field)
+
+
+def _is_true(value) -> bool:
+    return value is True or str(value).lower() in ("true", "1", "yes")
+
+
+def draws_the_empty_scene(savi_flags: list[str]) -> bool:
+    """Whether the SAVi has its static slot draw the empty scene (`savi.static_slot_background`): its training then
+    needs the picture."""
+    return _is_true(savi_setting(savi_flags, "static_slot_background"))
+
+
+def reads_pixels_only(savi_flags: list[str]) -> bool:
+    """Whether the SAVi starts from nothing but the frames: unconditioned, or finding the objects in the first frame
+    (`savi.first_slots_from_pixels`). Otherwise it reads the simulator's object locations, at evaluation too."""
+    conditioned = int(savi_setting(savi_flags, "num_conditioned_slots") or 0) > 0
+    return not conditioned or _is_true(savi_setting(savi_flags, "first_slots_from_pixels"))
+
+
+def background_command(out: Path, demos: Path, demos_repo_id: str, savi_flags: list[str]) -> list[str]:
+    """The picture of the SAVi's static slot: estimated from the demos' own frames for a SAVi that reads pixels only
+    (as for Google's recordings), else our simulator's render of the empty scene."""
+    if reads_pixels_only(savi_flags):
+        return [
+            str(BIN / "slotwm-data"), "background", f"--dataset-repo-id={demos_repo_id}", f"--dataset-root={demos}",
+            f"--out={out}",
+        ]  # fmt: skip
+    return [str(BIN / "slotwm-data"), "empty-scene", f"--out={out}", "--image-size", str(IMAGE_SIZE), str(IMAGE_SIZE)]
+
+
+def object_locations_env_flags(savi_flags: list[str]) -> list[str]:
+    """lerobot-eval's env flags for our policy: the simulator's object locations only for a SAVi that starts from
+    them."""
+    return [] if reads_pixels_only(savi_flags) else ["--env.object_locations=true"]
 
 
 def uses_world_model(decoder_flags: list[str]) -> bool:
@@ -105,11 +139,6 @@ def uses_world_model(decoder_flags: list[str]) -> bool:
     steps is not 0 (as for lerobot-train, the last flag wins; none keeps the config's, which reads the rollout)."""
     values = [flag.removeprefix(NUM_FUTURE_FLAG) for flag in decoder_flags if flag.startswith(NUM_FUTURE_FLAG)]
     return not values or int(values[-1]) != 0
-
-
-def empty_scene_command(out: Path) -> list[str]:
-    """The simulator's board and floor alone at IMAGE_SIZE, the picture of the SAVi's static slot."""
-    return [str(BIN / "slotwm-data"), "empty-scene", f"--out={out}", "--image-size", str(IMAGE_SIZE), str(IMAGE_SIZE)]
 
 
 def extract_slots_command(savi: Path, demos: Path, demos_repo_id: str, slots: Path, slots_repo_id: str) -> list[str]:

@@ -1,8 +1,8 @@
 """`make demo` / `slotwm-demo`: the whole job, small, on embedded defaults, through the same commands a user types.
 
 1. the scripted oracle on every task family (success table), 2. oracle demos -> LeRobotDataset, 3. the empty scene
-its static slot draws (`slotwm-data empty-scene`), SAVi with lerobot-train, 4. extract-slots, 5. the world model,
-6. the action decoder, 7. lerobot-eval in the simulator.
+its static slot draws (`slotwm-data background`, from the demos' frames), SAVi with lerobot-train, 4. extract-slots,
+5. the world model, 6. the action decoder, 7. lerobot-eval in the simulator.
 Everything goes to `outputs/demo/` (or --out); a step whose result exists is skipped, so an interrupted demo
 continues where it stopped. The sizes are configs/cpu/'s with fewer demos and steps than the recipe's; the decoder
 is the recipe's (RECIPE_DECODER_FLAGS), so the success rate it prints is a small version of the recipe's.
@@ -16,13 +16,14 @@ from pathlib import Path
 from lerobot_slotwm.pipeline.commands import (
     CPU_CONFIGS,
     RECIPE_DECODER_FLAGS,
+    background_command,
     collect_command,
     config_value,
     dataset_flags,
     draws_the_empty_scene,
-    empty_scene_command,
     eval_command,
     extract_slots_command,
+    object_locations_env_flags,
     train_command,
 )
 from lerobot_slotwm.pipeline.progress import StageClock
@@ -32,7 +33,7 @@ from lerobot_slotwm.sim.tasks import FAMILIES
 # Seconds each stage took on a quiet 2-core host at the defaults below, the estimate's starting point; a stage's
 # expected cost scales with its amount of work (demos, steps, episodes).
 QUIET_HOST_SECONDS = {
-    "1. oracle": 20, "2. collect": 93, "3. render the empty scene": 3, "3. train SAVi": 597, "4. extract slots": 70,
+    "1. oracle": 20, "2. collect": 93, "3. the empty scene": 12, "3. train SAVi": 597, "4. extract slots": 70,
     "5. train the world model": 57, "6. train the action decoder": 156, "7. lerobot-eval": 83,
 }  # fmt: skip
 DEFAULTS = {
@@ -52,7 +53,7 @@ def expected_seconds(args: argparse.Namespace, draws_empty_scene: bool) -> dict[
     expected = {
         "1. oracle": QUIET_HOST_SECONDS["1. oracle"] * args.oracle_episodes / 10,
         "2. collect": scaled("2. collect", "demos"),
-        "3. render the empty scene": QUIET_HOST_SECONDS["3. render the empty scene"],
+        "3. the empty scene": QUIET_HOST_SECONDS["3. the empty scene"],
         "3. train SAVi": scaled("3. train SAVi", "savi_steps"),
         "4. extract slots": scaled("4. extract slots", "demos"),
         "5. train the world model": scaled("5. train the world model", "world_model_steps"),
@@ -60,7 +61,7 @@ def expected_seconds(args: argparse.Namespace, draws_empty_scene: bool) -> dict[
         "7. lerobot-eval": scaled("7. lerobot-eval", "eval_episodes"),
     }
     if not draws_empty_scene:
-        del expected["3. render the empty scene"]
+        del expected["3. the empty scene"]
     return expected
 
 
@@ -109,9 +110,9 @@ def main(argv: list[str] | None = None) -> None:
     clock.run("2. collect", demos, collect_command(demos, "local/demo_demos", args.demos))
     background = []
     if draws_empty_scene:
-        empty_scene = out / "data" / "empty_scene.png"
-        clock.run("3. render the empty scene", empty_scene, empty_scene_command(empty_scene))
-        background = [f"--policy.background_image={empty_scene}"]
+        picture = out / "data" / "background.png"
+        clock.run("3. the empty scene", picture, background_command(picture, demos, "local/demo_demos", []))
+        background = [f"--policy.background_image={picture}"]
     savi = out / "savi" / "checkpoints" / "last" / "pretrained_model"
     clock.run("3. train SAVi", savi, train("savi", demos, "local/demo_demos", args.savi_steps, *background))
     clock.run(
@@ -128,7 +129,8 @@ def main(argv: list[str] | None = None) -> None:
     ))  # fmt: skip
     eval_dir = out / "eval"
     clock.run("7. lerobot-eval", eval_dir / "eval_info.json", eval_command(
-        policy, eval_dir, args.eval_episodes, 2, "--env.task=block2block", "--env.blocks=4"
+        policy, eval_dir, args.eval_episodes, 2, "--env.task=block2block", "--env.blocks=4",
+        *object_locations_env_flags([]),
     ))  # fmt: skip
     overall = json.loads((eval_dir / "eval_info.json").read_text())["overall"]
     recipe_steps = "/".join(str(config_value(stage, "steps")) for stage in ("savi", "world_model", "action_decoder"))

@@ -84,8 +84,8 @@ class Layout:
         return self.out / "data" / "demos"
 
     @property
-    def empty_scene(self) -> Path:
-        return self.out / "data" / "empty_scene.png"
+    def background(self) -> Path:
+        return self.out / "data" / "background.png"
 
     @property
     def slots(self) -> Path:

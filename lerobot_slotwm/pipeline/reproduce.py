@@ -1,7 +1,9 @@
 """`make reproduce` / `slotwm-reproduce`: the paper's Table 1 in our simulator, through the commands a user types.
 
      1. `slotwm-data collect`: scripted-oracle block2block demos, 4 blocks, 64x64 (--demos, --action-noise)
-     2. `slotwm-data empty-scene` when the SAVi's static slot draws it (configs/cpu/ does: static_slot_background),
+     2. the picture of the empty scene when the SAVi's static slot draws it (configs/cpu/ does:
+        static_slot_background): `slotwm-data background` estimates it from the demos for a SAVi that reads pixels
+        only (configs/cpu/: first_slots_from_pixels), `slotwm-data empty-scene` renders it otherwise;
         lerobot-train SAVi (configs/cpu/savi.json), then fine-tune it on 8-frame clips
         (configs/cpu/savi_long_clips.json: slots trained on short clips lose their objects after them; with
         position tracking the fine-tune gains little, and --savi-long-clips-steps 0 skips it: `make recipe` does)
@@ -50,14 +52,15 @@ from lerobot_slotwm.pipeline.commands import (
     BIN,
     CPU_CONFIGS,
     RECIPE_DECODER_FLAGS,
+    background_command,
     collect_command,
     config_value,
     dataset_flags,
     draws_the_empty_scene,
-    empty_scene_command,
     eval_command,
     extract_slots_command,
     imagine_command,
+    object_locations_env_flags,
     run_step,
     train_command,
     uses_world_model,
@@ -190,9 +193,10 @@ class Experiment:
     def train_savi(self) -> None:
         background = []
         if draws_the_empty_scene(self.args.savi_flag):  # its SAVi draws the static slot from this picture
-            empty_scene = self.layout.empty_scene
-            self.run("empty_scene", "2. render the empty scene", empty_scene, empty_scene_command(empty_scene))
-            background = [f"--policy.background_image={empty_scene}"]
+            picture, flags = self.layout.background, self.args.savi_flag
+            command = background_command(picture, self.layout.demos, DEMOS_REPO_ID, flags)
+            self.run("background", "2. the empty scene", picture, command)
+            background = [f"--policy.background_image={picture}"]
         self.train_stage(
             "savi", "2. train SAVi", "savi", self.layout.demos, DEMOS_REPO_ID, self.args.savi_steps, *background,
             threads=self.args.savi_threads,
@@ -366,10 +370,11 @@ class Experiment:
         for column in args.columns:
             for row in args.rows:
                 out = self.layout.eval_dir(row, column)
+                ours = [] if row in BASELINE_ROWS else object_locations_env_flags(args.savi_flag)
                 command = eval_command(
                     self.layout.checkpoint(row), out, args.episodes, args.eval_batch_size,
                     *COLUMNS[column].env_flags(), f"--env.episode_length={args.episode_length}", f"--seed={args.seed}",
-                    async_envs=args.async_envs,
+                    *ours, async_envs=args.async_envs,
                 )  # fmt: skip
                 self.run(f"eval_{row}_{column}", f"9. eval {row} on {column}", out / "eval_info.json", command)
                 if not self.dry_run:

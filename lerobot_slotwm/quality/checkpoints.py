@@ -30,7 +30,7 @@ def load_world_model_from(
 
 def conditioning(savi: SAVi, first_object_locations: np.ndarray, device: str) -> Tensor | None:
     """What `savi.initial_state` starts from for one episode: its first frame's object positions (1, n, 2) if this
-    SAVi is conditioned, else None."""
-    if not savi.config.num_conditioned_slots:
+    SAVi is conditioned on given positions, else None (one that finds them in the first frame reads its pixels)."""
+    if not savi.config.num_conditioned_slots or savi.config.first_slots_from_pixels:
         return None
     return torch.from_numpy(np.asarray(first_object_locations, dtype=np.float32))[None].to(device)

@@ -100,7 +100,8 @@ def run_savi(
     and as tracked (for a SAVi with position tracking), else None.
 
     A conditioned SAVi starts from `first_object_locations` (num_blocks + 1, 2); an unconditional one ignores them."""
-    state = savi.initial_state(1, conditioning(savi, first_object_locations, device))
+    first_frame = to_savi_range(frames_from_uint8(frames[0])).to(device)[None]
+    state = savi.initial_state(1, conditioning(savi, first_object_locations, device), first_frame)
     has_read_out = bool(savi.config.position_loss_weight)
     reconstructions, masks, read_outs, tracked = [], [], [], []
     for frame in frames:
