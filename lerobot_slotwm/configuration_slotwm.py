@@ -176,7 +176,7 @@ class SlotWMConfig(PreTrainedConfig):
         return (self.savi.num_slots, self.savi.slot_dim)
 
     def validate_features(self) -> None:
-        """Check the dataset has what this stage trains on, and declare the camera the final policy reads.
+        """Check the dataset has what this stage trains on, and declare the inputs the final policy reads.
 
         The slots datasets of stages 2 and 3 hold no images, yet the checkpoint must accept the env's camera: the image
         feature is added to the inputs so that lerobot-eval hands it over.
@@ -216,13 +216,12 @@ class SlotWMConfig(PreTrainedConfig):
                 self.image_key: PolicyFeature(type=FeatureType.VISUAL, shape=self.image_shape),
             }
         num_conditioned = self.savi.num_conditioned_slots
-        if not self.reads_object_locations:
-            # Datasets recorded in our simulator hold them, but this policy reads pixels: not declaring them as an
-            # input keeps lerobot-eval from asking an env (or a robot) for simulator state.
-            self.input_features = {
-                key: feature for key, feature in self.input_features.items() if key != self.object_locations_key
-            }
-        else:
+        # The policy declares only what it reads: a dataset's other features (the robot state, an instruction
+        # embedding for LeRobot's policies, the simulator's object locations for a SAVi that reads pixels only) would
+        # otherwise make lerobot-eval ask the env (or a robot) for them.
+        read = {self.image_key, self.slots_key, *([self.object_locations_key] if self.reads_object_locations else [])}
+        self.input_features = {key: feature for key, feature in (self.input_features or {}).items() if key in read}
+        if self.reads_object_locations:
             positions = features.get(self.object_locations_key)
             if positions is None:
                 raise ValueError(

@@ -37,7 +37,7 @@ def test_blocks_come_out_in_order_of_hue_and_the_pusher_last():
     corners = {"blue": (4, 4), "red": (20, 6), "green": (8, 22), "yellow": (24, 24)}
     truth = {name: draw_square(frame, COLOURS[name], *corner) for name, corner in corners.items()}
     pusher = draw_arm(frame, column=14, tip_row=17)
-    found = locate_objects(frame[None], board(), num_blocks=4)[0]
+    found = locate_objects(frame[None], board(), num_blocks=4).positions[0]
     expected = torch.tensor([truth["red"], truth["yellow"], truth["green"], truth["blue"], pusher])
     assert found.shape == (5, 2)
     assert torch.allclose(found, expected, atol=1e-5)
@@ -47,16 +47,31 @@ def test_touching_blocks_of_different_colours_stay_apart():
     frame = board()
     red = draw_square(frame, COLOURS["red"], 10, 10)
     green = draw_square(frame, COLOURS["green"], 10, 13)  # shares an edge with the red one
-    found = locate_objects(frame[None], board(), num_blocks=2)[0]
+    found = locate_objects(frame[None], board(), num_blocks=2).positions[0]
     assert torch.allclose(found[:2], torch.tensor([red, green]), atol=1e-5)
 
 
 def test_objects_not_found_get_the_frames_centre():
     frame = board()
     red = draw_square(frame, COLOURS["red"], 2, 2)
-    found = locate_objects(frame[None], board(), num_blocks=3)[0]  # one block on the board, no arm
-    assert torch.allclose(found[0], torch.tensor(red), atol=1e-5)
-    assert torch.equal(found[1:], torch.full((3, 2), 0.5))
+    located = locate_objects(frame[None], board(), num_blocks=3)  # one block on the board, no arm
+    assert torch.allclose(located.positions[0, 0], torch.tensor(red), atol=1e-5)
+    assert torch.equal(located.positions[0, 1:], torch.full((3, 2), 0.5))
+    assert located.found[0].tolist() == [True, False, False, False]
+    assert located.hues[0, 0] == pytest.approx(hue(torch.tensor([1.0, 0.4, 0.4])).item(), abs=1e-6)
+    assert located.hues[0, 1:].isnan().all()
+
+
+def test_in_later_frames_each_block_keeps_the_place_of_its_first_frame_hue():
+    first, later = board(), board()
+    for frame, corners in ((first, [(4, 4), (20, 20), (4, 20)]), (later, [(10, 10), (26, 26)])):
+        for name, corner in zip(("red", "green", "blue"), corners, strict=False):  # blue is hidden later
+            draw_square(frame, COLOURS[name], *corner)
+    reference = locate_objects(first[None], board(), num_blocks=3)
+    located = locate_objects(later[None], board(), num_blocks=3, hues=reference.hues)
+    # Sorted by hue alone, green would take blue's place; matched by hue, the hidden blue's place stays empty.
+    assert located.found[0, :3].tolist() == [True, True, False]
+    assert torch.allclose(located.positions[0, :2], torch.tensor([[11.5, 11.5], [27.5, 27.5]]) / SIZE, atol=1e-5)
 
 
 def test_mismatched_background_is_refused():
@@ -80,7 +95,7 @@ def test_in_our_simulator_it_finds_what_the_simulator_reports():
         for seed in range(6):
             observation, _ = env.reset(seed=seed)
             frame = to_savi_range(frames_from_uint8(observation["pixels"]["rgb"]))
-            found = locate_objects(frame[None], background, num_blocks=4)[0].numpy()
+            found = locate_objects(frame[None], background, num_blocks=4).positions[0].numpy()
             errors.append(np.linalg.norm(found - observation["object_locations"][by_hue], axis=1))
     finally:
         env.close()

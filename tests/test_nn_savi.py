@@ -472,7 +472,7 @@ def test_first_slots_from_pixels_start_where_the_first_frame_shows_the_objects()
     later_frame_changed = video.clone()
     later_frame_changed[:, 2] = 1.0
     with torch.no_grad():
-        found = locate_objects(video[:, 0], model.background, num_blocks=2)
+        found = locate_objects(video[:, 0], model.background, num_blocks=2).positions
         # No positions given: the red, then the blue square (hue order) are where the first frame shows them.
         assert torch.allclose(found[:, :2], square_positions(video)[:, 0], atol=1e-5)
         state = model.initial_state(2, first_frame=video[:, 0])
@@ -484,13 +484,26 @@ def test_first_slots_from_pixels_start_where_the_first_frame_shows_the_objects()
         assert not torch.allclose(model.encode(moved)[:, 0, :3], out["slots"][:, 0, :3], atol=1e-4)
 
 
-def test_first_slots_from_pixels_need_the_frame_a_background_and_no_position_loss():
+def test_first_slots_from_pixels_need_the_frame_and_a_background():
     with pytest.raises(
         ValueError, match="This SAVi finds its first slots in the video's first frame: pass first_frame"
     ):
         pixel_located_savi().initial_state(1)
     with pytest.raises(ValueError, match="first_slots_from_pixels .* needs static_slot_background=True"):
         tiny_config(num_conditioned_slots=2, first_slots_from_pixels=True).validate()
-    with pytest.raises(ValueError, match="reads no object positions, but position_loss_weight=1.0 trains on them"):
-        tiny_config(num_conditioned_slots=2, static_learned_slots=True, static_slot_background=True,
-                    first_slots_from_pixels=True, position_loss_weight=1.0).validate()  # fmt: skip
+
+
+def test_the_position_loss_of_a_savi_reading_pixels_only_trains_on_positions_found_in_every_frame():
+    model = pixel_located_savi()
+    model.config.position_loss_weight = 1.0
+    model.position_readout = torch.nn.Linear(16, 2)
+    video = moving_squares_video(2, 3, 16)
+    positions, found = model.find_positions(video)
+    # The squares, found in every frame by their first-frame hue; no pusher in these frames.
+    assert torch.allclose(positions[:, :, :2], square_positions(video), atol=1e-5)
+    assert found[:, :, :2].all() and not found[:, :, 2].any()
+    out = model(video)  # no positions given
+    tracked = out["tracked_positions"][:, :, :2]
+    expected = (tracked - square_positions(video)).pow(2).mean(dim=(-2, -1))  # the unfound pusher does not count
+    assert torch.allclose(out["tracking_error"], expected, atol=1e-6)
+    assert set(out) >= {"position_error", "tracking_error"}

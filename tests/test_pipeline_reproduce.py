@@ -113,18 +113,46 @@ def test_the_report_names_the_installed_torch_of_each_recorded_run(tmp_path):
     assert f"torch {importlib.metadata.version('torch')}" in run_line
 
 
-def test_the_recipes_static_slot_background_renders_the_empty_scene_for_the_first_savi_only(tmp_path):
-    commands = planned_commands(tmp_path, "--rows", "no_world_model")  # configs/cpu/ sets static_slot_background
-    empty_scene = tmp_path / "data" / "empty_scene.png"
-    (render,) = [line for line in commands if "slotwm-data empty-scene" in line]
-    assert f"--out={empty_scene} --image-size 64 64" in render
-    with_picture = [line for line in commands if f"--policy.background_image={empty_scene} " in line]
+def test_the_recipes_savi_reads_pixels_only_from_its_background_estimate_to_the_evaluation(tmp_path):
+    commands = planned_commands(tmp_path, "--rows", "no_world_model")  # configs/cpu/: first_slots_from_pixels
+    background = tmp_path / "data" / "background.png"
+    (estimate,) = [line for line in commands if "slotwm-data background" in line]
+    assert f"--dataset-root={tmp_path / 'data' / 'demos'} --out={background}" in estimate
+    assert not [line for line in commands if "empty-scene" in line or "object_locations" in line]
+    with_picture = [line for line in commands if f"--policy.background_image={background} " in line]
     assert [line.split(":")[0] for line in with_picture] == ["[reproduce] 2. train SAVi"]  # later ones load it
+    # The variant started from the simulator's object locations renders the empty scene and evaluates with them.
+    given = planned_commands(
+        tmp_path, "--rows", "no_world_model", "--savi-flag=--policy.savi.first_slots_from_pixels=false"
+    )
+    (render,) = [line for line in given if "slotwm-data empty-scene" in line]
+    assert f"--out={background} --image-size 64 64" in render
+    (evaluation,) = [line for line in given if "lerobot-eval" in line]
+    assert "--env.object_locations=true" in evaluation
     off = [
         "--savi-flag=--policy.savi.static_slot_background=false",
         "--savi-flag=--policy.savi.foreground_loss_weight=0",
+        "--savi-flag=--policy.savi.first_slots_from_pixels=false",
     ]
-    assert not [line for line in planned_commands(tmp_path, "--rows", "no_world_model", *off) if "empty" in line]
+    commands = planned_commands(tmp_path, "--rows", "no_world_model", *off)
+    assert not [line for line in commands if "slotwm-data background" in line or "background_image" in line]
+
+
+def test_the_lerobot_baselines_read_the_instruction_unless_they_are_the_chance_level(tmp_path):
+    flags = ["--baseline-steps", "act=300", "--baseline-steps", "act_blind=300"]
+    commands = planned_commands(tmp_path, "--rows", "act", "act_blind", *flags)
+    instruction_demos = tmp_path / "data" / "demos_instruction_state"
+    (collect,) = [line for line in commands if "--instruction-state" in line]
+    assert "slotwm-data collect" in collect and f"--root={instruction_demos}" in collect
+    (reading, blind) = [line for line in commands if "7. train ACT" in line]
+    assert f"--dataset.root={instruction_demos} " in reading and "reads the instruction" in reading
+    assert f"--dataset.root={tmp_path / 'data' / 'demos'} " in blind and "chance level" in blind
+    evaluations = [line for line in commands if "lerobot-eval" in line]
+    assert ["--env.instruction_state=true" in line for line in evaluations] == [True, False]
+    # Only the chance level asked for: no second collection.
+    assert not [
+        line for line in planned_commands(tmp_path, "--rows", "act_blind", *flags) if "--instruction-state" in line
+    ]
 
 
 def test_given_baseline_steps_train_without_a_probe_or_our_stages(tmp_path):
@@ -150,7 +178,8 @@ def test_malformed_baseline_steps_are_refused_by_flag(tmp_path, capsys):
         with pytest.raises(SystemExit) as exit_info:
             parse_args([f"--out={tmp_path}", "--baseline-steps", value])
         assert exit_info.value.code == 2
-        expected = f"--baseline-steps takes ROW=STEPS with ROW in ['diffusion', 'act'] and STEPS >= 1, got {value!r}"
+        rows = "['diffusion', 'act', 'diffusion_blind', 'act_blind']"
+        expected = f"--baseline-steps takes ROW=STEPS with ROW in {rows} and STEPS >= 1, got {value!r}"
         assert expected in capsys.readouterr().err
 
 

@@ -271,3 +271,29 @@ def test_overwrite_replaces_only_the_reports_own_files(checkpoints, tmp_path):
     report = ["metrics.json", "slots.gif", "slots.png"]
     assert sorted(p.name for p in out.iterdir()) == sorted(["checkpoint", "notes.txt", *report])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no staging or replaced folder left behind
+
+
+def test_slots_found_in_the_pixels_are_matched_to_the_blocks_they_start_on():
+    """The scores that compare slots with objects must know which block each slot holds: given positions keep the
+    simulator's order, found ones come in order of hue (red, yellow, green, blue for the seen blocks' red, blue,
+    green, yellow)."""
+    from lerobot_slotwm.nn.pixels import frames_from_uint8, to_savi_range
+    from lerobot_slotwm.nn.savi import SAVi
+    from lerobot_slotwm.quality.checkpoints import slot_objects
+    from lerobot_slotwm.sim.env import LanguageTableEnv
+    from lerobot_slotwm.sim.scene import render_empty_scene
+
+    options = dict(image_size=64, num_slots=6, num_conditioned_slots=5, static_learned_slots=True,
+                   static_slot_background=True)  # fmt: skip
+    env = LanguageTableEnv(task="block2block", blocks="4", render_height=64, render_width=64)
+    try:
+        observation, _ = env.reset(seed=3)
+    finally:
+        env.close()
+    frame, locations = observation["rgb"], observation["object_locations"]
+    given = SAVi(tiny_savi(**options))
+    assert slot_objects(given, frame, locations) == [0, 1, 2, 3, 4]
+    found = SAVi(tiny_savi(**options, first_slots_from_pixels=True))
+    found.set_background(to_savi_range(frames_from_uint8(render_empty_scene(64, 64))))
+    assert slot_objects(found, frame, locations) == [0, 3, 2, 1, 4]
+    assert slot_objects(SAVi(tiny_savi()), frame, locations) is None

@@ -107,8 +107,9 @@ class SAViConfig:
     foreground_loss_weight: float = 0.0
     # Not in the paper, off by default; needs static_slot_background. The conditioned slots start where
     # `locate_objects` finds the blocks (num_conditioned_slots - 1 of them, in order of hue) and the pusher in the
-    # video's first frame against the static slot's empty scene, not from given positions: SAVi then reads pixels
-    # only, as on Google's recordings or a real robot.
+    # video's first frame against the static slot's empty scene, not from given positions, and the position loss's
+    # targets are found in every frame the same way: SAVi then reads pixels only, as on Google's recordings or a
+    # real robot.
     first_slots_from_pixels: bool = False
 
     def validate(self) -> None:
@@ -180,11 +181,6 @@ class SAViConfig:
                     "empty scene: it needs static_slot_background=True and num_conditioned_slots >= 2 (the blocks + "
                     f"the pusher), got static_slot_background={self.static_slot_background}, "
                     f"num_conditioned_slots={self.num_conditioned_slots}"
-                )
-            if self.position_loss_weight:
-                raise ValueError(
-                    "SAViConfig.first_slots_from_pixels reads no object positions, but position_loss_weight="
-                    f"{self.position_loss_weight} trains on them; set position_loss_weight=0"
                 )
         if self.tracking_width <= 0:
             raise ValueError(f"SAViConfig.tracking_width must be > 0, got {self.tracking_width}")
@@ -305,9 +301,14 @@ def reconstruction_loss(reconstruction: Tensor, target: Tensor, pixel_weight: Te
     return squared_error.mean(dim=(-3, -2, -1))
 
 
-def position_loss(estimate: Tensor, target: Tensor) -> Tensor:
-    """(..., P, 2) estimated and true (y, x) of P objects -> (...): the mean squared error per frame."""
-    return (estimate - target).pow(2).mean(dim=(-2, -1))
+def position_loss(estimate: Tensor, target: Tensor, found: Tensor | None = None) -> Tensor:
+    """(..., P, 2) estimated and true (y, x) of P objects -> (...): the mean squared error per frame, over the objects
+    `found` (..., P) only where given (0 for a frame without any)."""
+    squared_error = (estimate - target).pow(2).mean(dim=-1)
+    if found is None:
+        return squared_error.mean(dim=-1)
+    weight = found.to(squared_error.dtype)
+    return (squared_error * weight).sum(dim=-1) / weight.sum(dim=-1).clamp(min=1)
 
 
 class SAVi(nn.Module):
@@ -369,7 +370,7 @@ class SAVi(nn.Module):
             if first_frame is None:
                 raise ValueError("This SAVi finds its first slots in the video's first frame: pass first_frame")
             self._check_images(first_frame, "first frame", expected_ndim=4)
-            positions = locate_objects(first_frame, self.background, self.config.num_conditioned_slots - 1)
+            positions = locate_objects(first_frame, self.background, self.config.num_conditioned_slots - 1).positions
         elif self.config.num_conditioned_slots:
             self._check_positions(positions, batch_size, "positions", (self.config.num_conditioned_slots, 2))
         else:
@@ -465,14 +466,29 @@ class SAVi(nn.Module):
         if tracked is not None:
             out["tracked_positions"] = tracked
         if config.position_loss_weight:
-            out["position_error"] = position_loss(self.read_locations(slots), positions)
+            found = None
+            if config.first_slots_from_pixels:
+                positions, found = self.find_positions(video)
+            out["position_error"] = position_loss(self.read_locations(slots), positions, found)
             frame_loss = frame_loss + config.position_loss_weight * out["position_error"]
             if tracked is not None:
-                out["tracking_error"] = position_loss(tracked, positions)
+                out["tracking_error"] = position_loss(tracked, positions, found)
                 frame_loss = frame_loss + config.position_loss_weight * out["tracking_error"]
         out["frame_loss"] = frame_loss
         out["loss"] = frame_loss.mean()
         return out
+
+    @torch.no_grad()
+    def find_positions(self, video: Tensor) -> tuple[Tensor, Tensor]:
+        """Video (B, T, 3, H, W) -> where `locate_objects` finds the blocks and the pusher in every frame, (B, T,
+        num_conditioned_slots, 2), and whether it found each (B, T, num_conditioned_slots): the first frame's blocks
+        in order of hue, the later frames' matched to them by hue."""
+        num_blocks = self.config.num_conditioned_slots - 1
+        first = locate_objects(video[:, 0], self.background, num_blocks)
+        located = [first] + [locate_objects(video[:, t], self.background, num_blocks, first.hues)
+                             for t in range(1, video.shape[1])]  # fmt: skip
+        positions = torch.stack([frame.positions for frame in located], dim=1).to(video.device)
+        return positions, torch.stack([frame.found for frame in located], dim=1).to(video.device)
 
     def read_locations(self, slots: Tensor) -> Tensor:
         """Slots (..., K, D) -> where the conditioned slots say their objects are, (..., num_conditioned_slots, 2):

@@ -74,10 +74,14 @@ def dataset_flags(root: Path, repo_id: str) -> list[str]:
     return [f"--dataset.repo_id={repo_id}", f"--dataset.root={root}"]
 
 
-def collect_command(root: Path, repo_id: str, episodes: int, action_noise: float = 0.0) -> list[str]:
+def collect_command(
+    root: Path, repo_id: str, episodes: int, action_noise: float = 0.0, instruction_state: bool = False
+) -> list[str]:
     """Scripted-oracle block2block demos with the 4 seen blocks at IMAGE_SIZE, the data every stage trains on
-    (`action_noise` > 0: executed with that much noise, the oracle's actions recorded)."""
+    (`action_noise` > 0: executed with that much noise, the oracle's actions recorded; `instruction_state`: with each
+    frame's instruction embedding as observation.environment_state, for LeRobot's policies)."""
     noise = [f"--action-noise={action_noise}"] if action_noise else []
+    noise += ["--instruction-state"] if instruction_state else []
     return [
         str(BIN / "slotwm-data"), "collect", "--task=block2block", "--blocks=4", f"--episodes={episodes}",
         "--image-size", str(IMAGE_SIZE), str(IMAGE_SIZE), "--storage=image", "--workers=2", *noise,

@@ -27,11 +27,23 @@ ROWS = {
     "no_world_model": "ours w/o world model (0 future steps + instruction)",
     "future_1": "1 future step",
     "future_5": "5 future steps",
-    "diffusion": "Diffusion Policy (LeRobot)",
-    "act": "ACT (LeRobot)",
+    "diffusion": "Diffusion Policy (LeRobot), reads the instruction",
+    "act": "ACT (LeRobot), reads the instruction",
+    "diffusion_blind": "Diffusion Policy (LeRobot), reads no instruction: chance level",
+    "act_blind": "ACT (LeRobot), reads no instruction: chance level",
 }
 SLOTWM_ROWS = ("ours", "no_world_model", "future_1", "future_5")
-BASELINE_ROWS = ("diffusion", "act")
+# LeRobot's policies, unchanged. Those that read the instruction get its frozen embedding as
+# observation.environment_state (`slotwm-data collect --instruction-state`, `--env.instruction_state=true`); the
+# blind ones see only the frames and the robot state, so with four blocks on the board they can only guess the goal.
+BASELINE_ROWS = ("diffusion", "act", "diffusion_blind", "act_blind")
+INSTRUCTED_BASELINE_ROWS = ("diffusion", "act")
+DEFAULT_ROWS = tuple(row for row in ROWS if row in SLOTWM_ROWS or row in INSTRUCTED_BASELINE_ROWS)
+
+
+def baseline_policy(row: str) -> str:
+    """The LeRobot policy type of a baseline row."""
+    return row.removesuffix("_blind")
 
 
 @dataclass(frozen=True)
@@ -82,6 +94,11 @@ class Layout:
     @property
     def demos(self) -> Path:
         return self.out / "data" / "demos"
+
+    @property
+    def instruction_demos(self) -> Path:
+        """The same demos (same seeds) with each frame's instruction embedding, for the baselines that read it."""
+        return self.out / "data" / "demos_instruction_state"
 
     @property
     def background(self) -> Path:
@@ -211,11 +228,11 @@ def paper_table() -> list[str]:
 
 
 def ratio_table(layout: Layout) -> list[str]:
-    """ours / the better of Diffusion Policy and ACT, per column."""
+    """ours / the better of the instruction-reading Diffusion Policy and ACT, per column."""
     cells = []
     for column in COLUMNS:
         ours = cell_result(layout, "ours", column)
-        baselines = {row: cell_result(layout, row, column) for row in BASELINE_ROWS}
+        baselines = {row: cell_result(layout, row, column) for row in INSTRUCTED_BASELINE_ROWS}
         if ours is None or any(result is None for result in baselines.values()):
             cells.append("not run")
             continue
@@ -228,7 +245,7 @@ def ratio_table(layout: Layout) -> list[str]:
     return [
         "| | " + " | ".join(column.label for column in COLUMNS.values()) + " |",
         "|---|" + "---|" * len(COLUMNS),
-        "| ours / best LeRobot policy | " + " | ".join(cells) + " |",
+        "| ours / best instruction-reading LeRobot policy | " + " | ".join(cells) + " |",
     ]
 
 
@@ -534,6 +551,8 @@ PLOT_COLOURS = {
     "future_5": (44, 160, 44),
     "diffusion": (31, 119, 180),
     "act": (140, 86, 75),
+    "diffusion_blind": (158, 202, 225),
+    "act_blind": (196, 156, 148),
 }
 PAPER_COLOUR = (150, 150, 150)
 

@@ -15,7 +15,10 @@
         rows differing only in the future steps it reads: 10 (ours, the paper's default), 0 + the instruction (ours
         without the world model), 1 and 5
      7. lerobot-train LeRobot's Diffusion Policy and ACT on the same demos, for the wall time steps 2, 5 and 6-ours
-        took together (or --baseline-minutes), turned into steps by a short measured probe of each
+        took together (or --baseline-minutes), turned into steps by a short measured probe of each. They read the
+        instruction's frozen embedding as observation.environment_state: the same demos are collected once more
+        with `--instruction-state`, and they run with `--env.instruction_state=true`; `--rows act_blind
+        diffusion_blind` trains them without it (a chance level: four blocks, no word of which to push)
      8. `select_action` milliseconds of every policy (`slotwm-quality latency`)
      9. lerobot-eval of every row on every column (same --seed and --episodes for all)
     10. <out>/RESULTS.md and <out>/success_vs_threshold.png (`slotwm-reproduce-report`; rewritten after every
@@ -68,8 +71,11 @@ from lerobot_slotwm.pipeline.commands import (
 from lerobot_slotwm.pipeline.report import (
     BASELINE_ROWS,
     COLUMNS,
+    DEFAULT_ROWS,
+    INSTRUCTED_BASELINE_ROWS,
     ROWS,
     Layout,
+    baseline_policy,
     ledger_entries,
     logged_step_seconds,
     read_json,
@@ -79,6 +85,7 @@ from lerobot_slotwm.pipeline.report import (
 
 DEMOS_REPO_ID, SLOTS_REPO_ID = "local/reproduce_demos", "local/reproduce_slots"
 IMAGINED_REPO_ID = "local/reproduce_imagined"
+INSTRUCTION_DEMOS_REPO_ID = "local/reproduce_demos_instruction_state"
 
 # The action decoder's rows: flags on top of configs/cpu/action_decoder.json (ActionDecoderConfig's fields). As in the
 # paper's ablation they differ only in the future steps the decoder reads (all read the instruction token).
@@ -189,6 +196,12 @@ class Experiment:
         demos = self.layout.demos
         command = collect_command(demos, DEMOS_REPO_ID, self.args.demos, self.args.action_noise)
         self.run("collect", "1. collect demos", demos, command)
+        if any(row in INSTRUCTED_BASELINE_ROWS for row in self.args.rows):
+            demos = self.layout.instruction_demos
+            command = collect_command(
+                demos, INSTRUCTION_DEMOS_REPO_ID, self.args.demos, self.args.action_noise, instruction_state=True
+            )
+            self.run("collect_instruction_state", "1. the same demos with the instruction's embedding", demos, command)
 
     def train_savi(self) -> None:
         background = []
@@ -278,12 +291,16 @@ class Experiment:
             )  # fmt: skip
 
     def baseline_flags(self, row: str, steps: int) -> list[str]:
+        if row in INSTRUCTED_BASELINE_ROWS:
+            dataset = dataset_flags(self.layout.instruction_demos, INSTRUCTION_DEMOS_REPO_ID)
+        else:
+            dataset = dataset_flags(self.layout.demos, DEMOS_REPO_ID)
         flags = [
-            *BASELINE_FLAGS[row], "--policy.device=cpu", "--policy.push_to_hub=false",
-            *dataset_flags(self.layout.demos, DEMOS_REPO_ID), f"--batch_size={self.args.baseline_batch_size}",
-            "--num_workers=1", f"--job_name={row}",
+            *BASELINE_FLAGS[baseline_policy(row)], "--policy.device=cpu", "--policy.push_to_hub=false", *dataset,
+            f"--batch_size={self.args.baseline_batch_size}", "--num_workers=1", f"--job_name={row}",
         ]  # fmt: skip
-        if row == "diffusion":  # LeRobot's 500 warm-up steps could be longer than the whole run; ours warm up 5%
+        # LeRobot's 500 warm-up steps could be longer than the whole run; ours warm up 5%
+        if baseline_policy(row) == "diffusion":
             flags.append(f"--policy.scheduler_warmup_steps={max(1, round(0.05 * steps))}")
         return flags
 
@@ -370,11 +387,14 @@ class Experiment:
         for column in args.columns:
             for row in args.rows:
                 out = self.layout.eval_dir(row, column)
-                ours = [] if row in BASELINE_ROWS else object_locations_env_flags(args.savi_flag)
+                if row in INSTRUCTED_BASELINE_ROWS:
+                    inputs = ["--env.instruction_state=true"]
+                else:
+                    inputs = [] if row in BASELINE_ROWS else object_locations_env_flags(args.savi_flag)
                 command = eval_command(
                     self.layout.checkpoint(row), out, args.episodes, args.eval_batch_size,
                     *COLUMNS[column].env_flags(), f"--env.episode_length={args.episode_length}", f"--seed={args.seed}",
-                    *ours, async_envs=args.async_envs,
+                    *inputs, async_envs=args.async_envs,
                 )  # fmt: skip
                 self.run(f"eval_{row}_{column}", f"9. eval {row} on {column}", out / "eval_info.json", command)
                 if not self.dry_run:
@@ -492,7 +512,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--episode-length", type=int, default=200, help="evaluation step cap (the paper's 200)")
     parser.add_argument("--quality-episodes", type=int, default=10, help="held-out episodes for slotwm-quality")
     parser.add_argument("--latency-calls", type=int, default=20, help="timed select_action calls per policy")
-    parser.add_argument("--rows", nargs="+", choices=list(ROWS), default=list(ROWS), help="rows to train and evaluate")
+    parser.add_argument(
+        "--rows", nargs="+", choices=list(ROWS), default=list(DEFAULT_ROWS),
+        help=f"rows to train and evaluate (default: all but the chance-level rows "
+        f"{', '.join(row for row in ROWS if row not in DEFAULT_ROWS)})",
+    )  # fmt: skip
     parser.add_argument("--columns", nargs="+", choices=list(COLUMNS), default=list(COLUMNS), help="columns to run")
     parser.add_argument(
         "--savi-flag", action="append", default=[], metavar="--policy.savi.FIELD=VALUE",
@@ -525,9 +549,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     args.baseline_steps = parse_baseline_steps(parser, args.baseline_steps)
     if args.baseline_minutes is not None and args.baseline_minutes <= 0:
         parser.error(f"--baseline-minutes must be positive, got {args.baseline_minutes}")
-    if "diffusion" in args.rows and importlib.util.find_spec("diffusers") is None:
+    if any(baseline_policy(row) == "diffusion" for row in args.rows) and importlib.util.find_spec("diffusers") is None:
         parser.error(
-            "--rows diffusion needs the diffusers package, which LeRobot's Diffusion Policy imports: "
+            "--rows diffusion / diffusion_blind need the diffusers package, which LeRobot's Diffusion Policy imports: "
             "pip install -e '.[bench]' (make reproduce installs it)"
         )
     return args

@@ -21,8 +21,9 @@ history as the policy has it when an episode starts, and the `moving_start`, rea
 Per start: the slot error (slot MSE over the rollout) under each instruction and of copying the last slots; their
 ratio true / counterfactual (1 for a model deaf to the instruction); the instruction gain (counterfactual - true) /
 copy; and the motion change, how far the two rollouts lie apart relative to how far the true one moves from the last
-slots. Where slots have an identity (a conditioned SAVi: slot i is block i) also how often the block slot that each
-rollout moves most is the block that really moves most, and the block that instruction names.
+slots. Where slots have an identity (a conditioned SAVi: each block slot starts on one block, `slot_objects`) also
+how often the block slot that each rollout moves most is the block that really moves most, and the block that
+instruction names.
 
 FVD, the paper's video score, needs the weights of a Kinetics-400 I3D network. No installable package ships them
 (`cd-fvd` downloads them on first use) and nothing may be downloaded at run time, so FVD is not computed.
@@ -45,6 +46,7 @@ from lerobot_slotwm.quality.checkpoints import (
     load_savi_from,
     load_world_model_from,
     read_stage_checkpoint,
+    slot_objects,
 )
 from lerobot_slotwm.quality.episodes import DEFAULT_HELD_OUT_SEED, HeldOutEpisode, render_episodes
 from lerobot_slotwm.quality.metrics import psnr, ssim
@@ -115,7 +117,6 @@ def imagination_report(
     windows = {kind: start_window(kind, moving_start_frame, history, steps) for kind in START_KINDS}
     num_frames = max(start_frame + history + steps, *(future[-1] + 1 for _, future in windows.values()))
     scenes = render_episodes(task, blocks, config.savi.image_size, seeds, num_frames, with_labels=False)
-    identity = bool(savi.config.num_conditioned_slots)
     per_episode, shown, following, without_counterfactual = [], [], {kind: [] for kind in START_KINDS}, []
     for episode in tqdm(scenes, total=episodes, desc="world model imagination", unit="episode"):
         frames, slots = encode_episode(savi, episode, device)
@@ -127,7 +128,8 @@ def imagination_report(
             without_counterfactual.append(episode.seed)
             continue
         for kind, (past, future) in windows.items():
-            following[kind].append(follow_instructions(world_model, encoder, episode, slots, past, future, identity))
+            order = slot_objects(savi, episode.frames[0], episode.first_object_locations)
+            following[kind].append(follow_instructions(world_model, encoder, episode, slots, past, future, order))
     write_pictures(out_dir, shown)
     per_step = {
         group: {score: np.mean([episode[group][score] for episode in per_episode], axis=0).tolist() for score in scores}
@@ -158,7 +160,7 @@ def imagination_report(
                 kind: {
                     "history_frames": past,
                     "future_frames": future,
-                    **summarise_instruction_following(following[kind], identity),
+                    **summarise_instruction_following(following[kind], bool(savi.config.num_conditioned_slots)),
                     "per_episode": following[kind],
                 }
                 for kind, (past, future) in windows.items()
@@ -246,9 +248,10 @@ def follow_instructions(
     slots: Tensor,
     past: list[int],
     future: list[int],
-    identity: bool,
+    order: list[int] | None,
 ) -> dict:
-    """One episode's rollouts from one start under its own and its counterfactual instruction, scored.
+    """One episode's rollouts from one start under its own and its counterfactual instruction, scored. `order`: the
+    object each conditioned slot starts on (`slot_objects`), None for slots without an identity.
 
     Each instruction is rolled out on its own (batch of one), so a model that ignores the words gives the two
     bit-identical rollouts.
@@ -265,15 +268,16 @@ def follow_instructions(
         "counterfactual": episode.counterfactual.instruction,
         **score_instruction_pair(slots[future].cpu(), last, true, counterfactual),
     }
-    if identity:
+    if order is not None:
         blocks = episode.block_names
+        slot_blocks = [blocks[order[slot]] for slot in range(len(blocks))]
         real = real_most_moved_block(episode.object_locations[[past[-1], *future]], len(blocks))
         record["blocks"] = {
             "named": episode.goal.pushed,
             "counterfactual_named": episode.counterfactual.pushed,
             "real_most_moved": None if real is None else blocks[real],
-            "true_most_moved": blocks[most_moved_block(true, last, len(blocks))],
-            "counterfactual_most_moved": blocks[most_moved_block(counterfactual, last, len(blocks))],
+            "true_most_moved": slot_blocks[most_moved_block(true, last, len(blocks))],
+            "counterfactual_most_moved": slot_blocks[most_moved_block(counterfactual, last, len(blocks))],
         }
     return record
 
@@ -294,8 +298,8 @@ def score_instruction_pair(real: Tensor, last: Tensor, true: Tensor, counterfact
 
 
 def most_moved_block(rollout: Tensor, last: Tensor, num_blocks: int) -> int:
-    """The block slot (slot i is block i) that a rollout (steps, K, D) moves furthest from `last` (K, D), averaged
-    over the steps."""
+    """The block slot (one of the first num_blocks) that a rollout (steps, K, D) moves furthest from `last` (K, D),
+    averaged over the steps."""
     return int((rollout[:, :num_blocks] - last[:num_blocks]).norm(dim=-1).mean(dim=0).argmax())
 
 

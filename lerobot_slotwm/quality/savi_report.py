@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from lerobot_slotwm.nn.pixels import frames_from_uint8, from_savi_range, to_savi_range
 from lerobot_slotwm.nn.savi import SAVi
-from lerobot_slotwm.quality.checkpoints import conditioning, load_savi_from, read_stage_checkpoint
+from lerobot_slotwm.quality.checkpoints import conditioning, load_savi_from, read_stage_checkpoint, slot_objects
 from lerobot_slotwm.quality.episodes import DEFAULT_HELD_OUT_SEED, HeldOutEpisode, render_episodes
 from lerobot_slotwm.quality.metrics import fg_ari, mean_best_overlap, psnr, ssim
 from lerobot_slotwm.quality.outputs import write_json
@@ -64,7 +64,8 @@ def savi_report(
         reconstruction, masks, read_out, tracked = run_savi(
             savi, episode.frames, episode.first_object_locations, device
         )
-        per_episode.append(score_episode(episode, reconstruction, masks, read_out, tracked))
+        order = slot_objects(savi, episode.frames[0], episode.first_object_locations)
+        per_episode.append(score_episode(episode, reconstruction, masks, read_out, tracked, order))
         if len(per_episode) == 1:
             write_pictures(out_dir, episode, reconstruction, masks, picture_rows)
     metrics = {
@@ -124,7 +125,10 @@ def score_episode(
     masks: Tensor,
     read_out: np.ndarray | None = None,
     tracked: np.ndarray | None = None,
+    order: list[int] | None = None,
 ) -> dict:
+    """FG-ARI, mBO, PSNR, SSIM of the slots' masks and drawing; with `read_out` or `tracked` (T, slots, 2) locations,
+    their errors against the objects each slot started on (`order`: slot_objects; None: slot i is object i)."""
     slot_labels = masks.argmax(dim=1).numpy()
     true_labels = episode.labels
     foreground = true_labels > 0
@@ -142,7 +146,8 @@ def score_episode(
     }
     for prefix, estimate in (("location_error", read_out), ("tracking_error", tracked)):
         if estimate is not None:
-            scores.update(location_scores(prefix, estimate, episode.object_locations[:, : estimate.shape[1]]))
+            objects = list(range(estimate.shape[1])) if order is None else order
+            scores.update(location_scores(prefix, estimate, episode.object_locations[:, objects]))
     return scores
 
 
