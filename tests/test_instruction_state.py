@@ -14,6 +14,7 @@ from dataset_tools.cli import main
 from dataset_tools.collect import collect
 from dataset_tools.writer import OutputTarget
 from lerobot_slotwm.env_config import LanguageTableEnvConfig
+from lerobot_slotwm.instruction_state import ENV_STATE_KEY
 from lerobot_slotwm.nn.text_encoder import FrozenTextEncoder
 
 H, W = 24, 32
@@ -168,3 +169,17 @@ def test_a_policy_that_reads_the_instruction_state_needs_the_env_to_give_it(tiny
         LanguageTableEnvConfig().check_policy_inputs(wanted)
     env_config(tiny_bert).check_policy_inputs(wanted)  # the right length passes
     LanguageTableEnvConfig().check_policy_inputs({})  # a policy without it needs nothing
+
+
+def test_the_latency_probe_gives_an_act_the_instruction_state_it_reads(tmp_path, tiny_bert):
+    """`slotwm-quality latency` times a policy in the env lerobot-eval would give it: with the instruction's
+    embedding for an ACT trained on it, without for one that never saw it."""
+    from lerobot.configs.policies import PreTrainedConfig
+
+    from lerobot_slotwm.quality.latency import env_config_for
+
+    reading = PreTrainedConfig.from_pretrained(save_act(tmp_path / "reading", TINY_BERT_DIM))
+    blind = PreTrainedConfig.from_pretrained(save_act(tmp_path / "blind", None))
+    env = env_config_for(reading, text_encoder=tiny_bert)
+    assert env.instruction_state and env.features[ENV_STATE_KEY].shape == (TINY_BERT_DIM,)
+    assert not env_config_for(blind).instruction_state and not env_config_for(blind).object_locations

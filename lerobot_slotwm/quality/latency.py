@@ -24,9 +24,9 @@ from lerobot.configs.policies import PreTrainedConfig
 from lerobot.envs.factory import make_env_pre_post_processors
 from lerobot.envs.utils import NEW_ROLLOUT_OPTION, preprocess_observation
 from lerobot.policies import make_policy, make_pre_post_processors
-from lerobot.utils.constants import ACTION
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE
 
-from lerobot_slotwm.env_config import LanguageTableEnvConfig
+from lerobot_slotwm.env_config import OBJECT_LOCATIONS_FEATURE, LanguageTableEnvConfig
 
 
 def image_size(config: PreTrainedConfig) -> int:
@@ -40,8 +40,13 @@ def image_size(config: PreTrainedConfig) -> int:
 
 
 def env_config_for(config: PreTrainedConfig, **env_kwargs) -> LanguageTableEnvConfig:
+    """Our env at the policy's image size, giving it what it reads: the instruction's embedding (LeRobot's policies
+    trained with `collect --instruction-state`, by the default encoder) and the object locations (a SAVi started
+    from them)."""
     size = image_size(config)
-    return LanguageTableEnvConfig(observation_height=size, observation_width=size, **env_kwargs)
+    reads = config.input_features or {}
+    inputs = {"instruction_state": OBS_ENV_STATE in reads, "object_locations": OBJECT_LOCATIONS_FEATURE in reads}
+    return LanguageTableEnvConfig(observation_height=size, observation_width=size, **{**inputs, **env_kwargs})
 
 
 class EvalPolicy:
