@@ -127,8 +127,8 @@ def imagination_report(
         if episode.counterfactual is None:
             without_counterfactual.append(episode.seed)
             continue
+        order = slot_objects(savi, episode.frames[0], episode.first_object_locations)
         for kind, (past, future) in windows.items():
-            order = slot_objects(savi, episode.frames[0], episode.first_object_locations)
             following[kind].append(follow_instructions(world_model, encoder, episode, slots, past, future, order))
     write_pictures(out_dir, shown)
     per_step = {
