@@ -364,9 +364,10 @@ class SAVi(nn.Module):
 
         A conditioned SAVi needs `positions` (B, num_conditioned_slots, 2), the objects' (y, x) in [0, 1] in the
         first frame: its first slots are made from them, the rest are learned. With first_slots_from_pixels it finds
-        them in `first_frame` (B, 3, H, W) instead. An unconditioned one ignores both.
+        them in `first_frame` (B, 3, H, W) instead, unless given what `find_positions` found there. An unconditioned
+        one ignores both.
         """
-        if self.config.first_slots_from_pixels:
+        if self.config.first_slots_from_pixels and positions is None:
             if first_frame is None:
                 raise ValueError("This SAVi finds its first slots in the video's first frame: pass first_frame")
             self._check_images(first_frame, "first frame", expected_ndim=4)
@@ -452,6 +453,9 @@ class SAVi(nn.Module):
             self._check_positions(
                 positions, video.shape[0], "positions", (video.shape[1], config.num_conditioned_slots, 2)
             )
+        found = None
+        if config.first_slots_from_pixels:  # found once: the first frame's start the slots, all are the loss's targets
+            positions, found = self.find_positions(video) if config.position_loss_weight else (None, None)
         slots, attention, tracked = self._encode_with_attention(video, None if positions is None else positions[:, 0])
         reconstruction, masks = self.decode(slots)
         recon_error = reconstruction_loss(reconstruction, video, self.pixel_weight(video))
@@ -466,9 +470,6 @@ class SAVi(nn.Module):
         if tracked is not None:
             out["tracked_positions"] = tracked
         if config.position_loss_weight:
-            found = None
-            if config.first_slots_from_pixels:
-                positions, found = self.find_positions(video)
             out["position_error"] = position_loss(self.read_locations(slots), positions, found)
             frame_loss = frame_loss + config.position_loss_weight * out["position_error"]
             if tracked is not None:
