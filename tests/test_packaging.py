@@ -1,5 +1,5 @@
-"""A non-editable install carries the pipeline and its configs: built as a wheel, installed into a folder of its own,
-and used from another folder, where the repository's files are out of reach."""
+"""A non-editable install carries the pipeline, its configs and the demo's SAVi: built as a wheel, installed into a
+folder of its own, and used from another folder, where the repository's files are out of reach."""
 
 import os
 import shutil
@@ -23,6 +23,9 @@ from lerobot_slotwm.pipeline import commands
 register_third_party_plugins()  # as lerobot-train does: finds the installed lerobot_policy_slotwm distribution
 installed = Path(sys.argv[1]).resolve()
 assert commands.CPU_CONFIGS.resolve().is_relative_to(installed), commands.CPU_CONFIGS
+# the SAVi that the demo starts from travels too
+assert commands.PACKAGED_SAVI.resolve().is_relative_to(installed), commands.PACKAGED_SAVI
+assert (commands.PACKAGED_SAVI / "model.safetensors").is_file() and (commands.PACKAGED_SAVI / "config.json").is_file()
 paths = sorted(commands.CONFIGS.glob("*/*.json"))
 print("configs:", " ".join(f"{path.parent.name}/{path.name}" for path in paths))
 

@@ -27,10 +27,20 @@ def test_a_stage_whose_result_exists_is_not_run_again(tmp_path, capsys):
 
 
 def test_the_demos_expected_stage_times_scale_with_its_work_above_each_commands_start_up():
-    from lerobot_slotwm.pipeline.demo import COMMAND_START_SECONDS, QUIET_HOST_SECONDS, expected_seconds, parse_args
+    from lerobot_slotwm.pipeline.demo import (
+        COMMAND_START_SECONDS,
+        MEASURED_AT,
+        QUIET_HOST_SECONDS,
+        expected_seconds,
+        parse_args,
+    )
 
-    assert expected_seconds(parse_args([]), draws_empty_scene=True) == QUIET_HOST_SECONDS
+    measured_sizes = parse_args([f"--{option.replace('_', '-')}={value}" for option, value in MEASURED_AT.items()])
+    assert expected_seconds(measured_sizes, draws_empty_scene=True) == QUIET_HOST_SECONDS
     small = expected_seconds(parse_args(["--savi-steps=2", "--eval-episodes=40"]), draws_empty_scene=False)
     assert COMMAND_START_SECONDS < small["3. train SAVi"] < 16
-    assert small["7. lerobot-eval"] == 2 * QUIET_HOST_SECONDS["7. lerobot-eval"] - COMMAND_START_SECONDS
-    assert "3. render the empty scene" not in small
+    eval_work = QUIET_HOST_SECONDS["7. lerobot-eval"] - COMMAND_START_SECONDS
+    assert small["7. lerobot-eval"] == COMMAND_START_SECONDS + eval_work * 40 / MEASURED_AT["eval_episodes"]
+    assert "3. the empty scene" not in small
+    shipped = expected_seconds(parse_args([]), draws_empty_scene=True)  # the default: the packaged SAVi
+    assert "3. train SAVi" not in shipped and "3. the empty scene" not in shipped and "4. extract slots" in shipped

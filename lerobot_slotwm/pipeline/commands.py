@@ -22,6 +22,12 @@ NUM_FUTURE_FLAG = "--policy.action_decoder.num_future="
 # The decoder that `make recipe` and `make demo` train: configs/cpu/action_decoder.json's (it reads the instruction)
 # with no future step, since on a CPU the world model's rollouts have not yet paid (README, Results).
 RECIPE_DECODER_FLAGS = [f"{NUM_FUTURE_FLAG}0"]
+# The demos' noise on the executed actions (metres): the recorded actions then show how to come back to the path.
+RECIPE_ACTION_NOISE = 0.01
+# The SAVi that `make recipe` trains (configs/cpu/savi.json, its 2,000 demos), shipped as a LeRobot checkpoint folder
+# so that `make demo` spends its minutes on the stages that learn to act, as LeRobot's ACT starts from a pretrained
+# ResNet.
+PACKAGED_SAVI = Path(str(files("lerobot_slotwm") / "pretrained" / "savi_cpu"))
 
 
 def run_step(name: str, done: Path, command: list[str], log: Path | None = None, tag: str = "demo") -> None:

@@ -54,6 +54,7 @@ from pathlib import Path
 from lerobot_slotwm.pipeline.commands import (
     BIN,
     CPU_CONFIGS,
+    RECIPE_ACTION_NOISE,
     RECIPE_DECODER_FLAGS,
     background_command,
     collect_command,
@@ -468,7 +469,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--out", type=Path, default=Path("outputs/reproduce"), help="folder for everything")
     parser.add_argument("--demos", type=int, default=2000, help="oracle block2block demos to train on")
     parser.add_argument(
-        "--action-noise", type=float, default=0.01,
+        "--action-noise", type=float, default=RECIPE_ACTION_NOISE,
         help="collect the demos with this much noise on the executed actions (metres; `slotwm-data collect`): "
         "the recorded actions show how to come back to the path",
     )  # fmt: skip
