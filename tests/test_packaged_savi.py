@@ -11,8 +11,9 @@ def test_the_packaged_savi_has_the_architecture_of_the_shipped_configs():
     assert packaged.stage == "savi"
     for stage in ("savi", "world_model", "action_decoder"):
         shipped = config_value(stage, "policy")["savi"]
-        differences = {name: (getattr(packaged.savi, name), value) for name, value in shipped.items()}
-        assert {name: pair for name, pair in differences.items() if pair[0] != pair[1]} == {}, stage
+        packaged_values = {name: getattr(packaged.savi, name) for name in shipped}
+        packaged_values = {name: list(v) if isinstance(v, tuple) else v for name, v in packaged_values.items()}
+        assert packaged_values == shipped, stage
     assert packaged.savi.first_slots_from_pixels  # no simulator state at evaluation
 
 
