@@ -33,18 +33,20 @@ from lerobot_slotwm.pipeline.progress import StageClock
 from lerobot_slotwm.sim.oracle import measure_oracle
 from lerobot_slotwm.sim.tasks import FAMILIES
 
-# Seconds each stage took on a quiet 2-core host at the sizes of MEASURED_AT, the estimate's starting point; a stage's
-# expected cost scales with its amount of work (demos, steps, episodes) above each command's start-up.
+# Seconds each stage took on a quiet 2-core host at the sizes of MEASURED_AT (the defaults; SAVi's training and its
+# picture from a run with --savi-steps 1200 on 300 demos), the estimate's starting point; a stage's expected cost
+# scales with its amount of work (demos, steps, episodes) above each command's start-up.
 QUIET_HOST_SECONDS = {
-    "1. oracle": 20, "2. collect": 93, "3. the empty scene": 12, "3. train SAVi": 597, "4. extract slots": 70,
-    "5. train the world model": 57, "6. train the action decoder": 156, "7. lerobot-eval": 83,
+    "1. oracle": 20, "2. collect": 128, "3. the empty scene": 12, "3. train SAVi": 597, "4. extract slots": 95,
+    "5. train the world model": 47, "6. train the action decoder": 325, "7. lerobot-eval": 169,
 }  # fmt: skip
 MEASURED_AT = {
-    "oracle_episodes": 10, "demos": 300, "savi_steps": 1200, "world_model_steps": 30, "action_decoder_steps": 2000,
-    "eval_episodes": 20,
+    "oracle_episodes": 10, "demos": 500, "savi_steps": 1200, "world_model_steps": 30, "action_decoder_steps": 5000,
+    "eval_episodes": 50,
 }  # fmt: skip
-# Chosen to fit 20 minutes on a 2-core host: with a SAVi trained here in those minutes (1,200 steps on 300 demos)
-# the decoder succeeded in 0-15 % of 20 episodes; the shipped SAVi leaves the minutes to more demos and decoder steps.
+# Chosen to fit 20 minutes on a 2-core host (13 min quiet, 21.5 beside `make recipe`): with a SAVi trained here in
+# those minutes (1,200 steps on 300 demos) the decoder succeeded in 0-15 % of 20 episodes; the shipped SAVi leaves
+# them to more demos and decoder steps (30.0 % of the 50 episodes, 22.5 % of 200).
 # The decoder reads no rollout, so the world model's few steps only show that its stage trains.
 DEFAULTS = {
     "oracle_episodes": 10, "demos": 500, "savi_steps": 0, "world_model_steps": 30, "action_decoder_steps": 5000,
