@@ -59,21 +59,21 @@ COMMAND_START_SECONDS = 15
 
 def expected_seconds(args: argparse.Namespace, draws_empty_scene: bool) -> dict[str, float]:
     """The stages this demo runs, each with its expected seconds on a quiet host."""
-    option_of = {
-        "1. oracle": "oracle_episodes", "2. collect": "demos", "3. the empty scene": None,
-        "3. train SAVi": "savi_steps", "4. extract slots": "demos", "5. train the world model": "world_model_steps",
-        "6. train the action decoder": "action_decoder_steps", "7. lerobot-eval": "eval_episodes",
-    }  # fmt: skip
-    expected = {}
-    for stage, option in option_of.items():
-        seconds = QUIET_HOST_SECONDS[stage]
-        if option == "oracle_episodes":  # runs in this process: no start-up
-            expected[stage] = seconds * args.oracle_episodes / MEASURED_AT[option]
-        elif option is not None:
-            work = seconds - COMMAND_START_SECONDS
-            expected[stage] = COMMAND_START_SECONDS + work * getattr(args, option) / MEASURED_AT[option]
-        else:
-            expected[stage] = seconds
+
+    def scaled(stage: str, option: str) -> float:
+        work = QUIET_HOST_SECONDS[stage] - COMMAND_START_SECONDS
+        return COMMAND_START_SECONDS + work * getattr(args, option) / MEASURED_AT[option]
+
+    expected = {  # the oracle runs in this process: no command start-up
+        "1. oracle": QUIET_HOST_SECONDS["1. oracle"] * args.oracle_episodes / MEASURED_AT["oracle_episodes"],
+        "2. collect": scaled("2. collect", "demos"),
+        "3. the empty scene": QUIET_HOST_SECONDS["3. the empty scene"],
+        "3. train SAVi": scaled("3. train SAVi", "savi_steps"),
+        "4. extract slots": scaled("4. extract slots", "demos"),
+        "5. train the world model": scaled("5. train the world model", "world_model_steps"),
+        "6. train the action decoder": scaled("6. train the action decoder", "action_decoder_steps"),
+        "7. lerobot-eval": scaled("7. lerobot-eval", "eval_episodes"),
+    }
     if not args.savi_steps:  # the shipped SAVi: nothing to train, no picture to estimate
         del expected["3. train SAVi"], expected["3. the empty scene"]
     elif not draws_empty_scene:
