@@ -29,6 +29,28 @@ def test_shapes():
     assert model.loss(history, text, torch.randn(2, 5, 4, SLOT_DIM)).ndim == 0
 
 
+@pytest.mark.parametrize("text_tokens", [False, True])
+@pytest.mark.parametrize("training", [False, True])
+def test_prediction_equals_the_full_decoders_newest_frame(text_tokens, training):
+    """The model computes only what the newest frame's outputs need (and one pooled token's cross-attention once):
+    the result must be what torch's whole TransformerDecoder gives on all T*K tokens, in training and at inference."""
+    model = tiny_model(residual=True, text_tokens=text_tokens, dropout=0.0).train(training)
+    torch.nn.init.normal_(model.slot_out.weight)
+    history, text = inputs()
+    padding = None
+    if text_tokens:
+        text = torch.randn(2, 5, TEXT_DIM)
+        padding = torch.tensor([[False, False, True, True, True], [False] * 5])
+    tokens = model.slot_in(history) + temporal_position_encoding(3, 32)[None, :, None]
+    context = model.text_in(text) if text_tokens else model.text_in(text)[:, None]
+    decoded = model.transformer(tokens.reshape(2, 12, 32), context, memory_key_padding_mask=padding)
+    expected = history[:, -1] + model.slot_out(decoded[:, -4:])
+    assert torch.allclose(model(history, text, padding), expected, atol=1e-5)
+    window = torch.cat([history[:, 1:], expected[:, None]], dim=1)
+    second = model(window, text, padding)
+    assert torch.allclose(model.rollout(history, text, 2, padding), torch.stack([expected, second], 1), atol=1e-5)
+
+
 def test_positions_count_backwards_from_the_newest_frame():
     encoding = temporal_position_encoding(3, 8)
     position_zero = torch.tensor([0.0, 1.0] * 4)

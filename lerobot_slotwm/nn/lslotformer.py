@@ -16,6 +16,7 @@ positions are encoded over time only, the same for every slot of a frame, and at
 """
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -76,6 +77,14 @@ def slot_loss(predicted: Tensor, target: Tensor) -> Tensor:
     return (predicted - target).pow(2).sum(dim=-1).mean(dim=-1)
 
 
+def _single_token_attention(attention: nn.MultiheadAttention, context: Tensor) -> Tensor:
+    """`attention(q, context, context)` for a context of ONE token (B, 1, D), whatever the queries: the softmax over
+    one key is 1, so the output is the projected value of that token, (B, 1, D), broadcast over the queries."""
+    dim = attention.embed_dim
+    value = nn.functional.linear(context, attention.in_proj_weight[2 * dim :], attention.in_proj_bias[2 * dim :])
+    return attention.out_proj(value)
+
+
 class LSlotFormer(nn.Module):
     """Slots of the last T frames + an instruction embedding (or its token states) -> the next frame's slots."""
 
@@ -111,16 +120,7 @@ class LSlotFormer(nn.Module):
         """history (B, T, K, D), text (B, Dt) -> next slots (B, K, D). With config.text_tokens, text is the token
         states (B, L, Dt) and text_padding (B, L) bool is True at padded tokens (None: no padding)."""
         self._check_inputs(history, text, text_padding)
-        batch_size, num_frames, num_slots, _ = history.shape
-        positions = temporal_position_encoding(num_frames, self.config.d_model, device=history.device)
-        tokens = self.slot_in(history) + positions[None, :, None, :].to(history.dtype)
-        if self.config.slot_identity:
-            tokens = tokens + self.slot_embedding[None, None]
-        tokens = tokens.reshape(batch_size, num_frames * num_slots, self.config.d_model)
-        context = self.text_in(text) if self.config.text_tokens else self.text_in(text)[:, None, :]
-        attended = self.transformer(tokens, context, memory_key_padding_mask=text_padding)
-        output = self.slot_out(attended[:, -num_slots:])
-        return history[:, -1] + output if self.config.residual else output
+        return self._predict(history, self._cross_attention(text, text_padding))
 
     def rollout(
         self, history: Tensor, text: Tensor, steps: int | None = None, text_padding: Tensor | None = None
@@ -133,13 +133,52 @@ class LSlotFormer(nn.Module):
         steps = self.config.rollout if steps is None else steps
         if steps < 1:
             raise ValueError(f"LSlotFormer.rollout needs steps >= 1, got {steps}")
+        self._check_inputs(history, text, text_padding)
+        cross_attention = self._cross_attention(text, text_padding)  # the same instruction at every step
         window = history
         predictions = []
         for _ in range(steps):
-            next_slots = self(window, text, text_padding)
+            next_slots = self._predict(window, cross_attention)
             predictions.append(next_slots)
             window = torch.cat([window[:, 1:], next_slots[:, None]], dim=1)
         return torch.stack(predictions, dim=1)
+
+    def _cross_attention(self, text: Tensor, text_padding: Tensor | None) -> list[Callable[[Tensor], Tensor]]:
+        """Per layer, what its cross-attention block adds to the tokens x: attention over the projected instruction
+        (its padding masked). A single context token (the pooled vector) has attention weight 1 for every query, so
+        its block adds the same vector to every token: computed here once per layer and instruction, not per token
+        and step (except where training's dropout would drop it differently each time)."""
+        context = self.text_in(text) if self.config.text_tokens else self.text_in(text)[:, None, :]
+        layers = self.transformer.layers
+        if context.shape[1] == 1 and text_padding is None and not (self.training and self.config.dropout):
+            added = [_single_token_attention(layer.multihead_attn, context) for layer in layers]
+            return [lambda x, vector=vector: vector for vector in added]
+        return [
+            lambda x, layer=layer: layer._mha_block(layer.norm2(x), context, None, text_padding) for layer in layers
+        ]
+
+    def _predict(self, history: Tensor, cross_attention: list[Callable[[Tensor], Tensor]]) -> Tensor:
+        """The next slots from checked inputs: `self.transformer`'s pre-norm decoder layers (then its norm) on the T*K
+        slot tokens, computed only as far as the newest frame's K outputs need (they equal the full output's last K
+        tokens): the last layer runs its queries and feed-forward on those K tokens alone. With the pooled instruction's
+        cross-attention computed once, a rollout and a training step cost about 0.7x the full decoder's at
+        configs/cpu/'s sizes (benchmarks/RESULTS.md)."""
+        batch_size, num_frames, num_slots, _ = history.shape
+        positions = temporal_position_encoding(num_frames, self.config.d_model, device=history.device)
+        tokens = self.slot_in(history) + positions[None, :, None, :].to(history.dtype)
+        if self.config.slot_identity:
+            tokens = tokens + self.slot_embedding[None, None]
+        x = tokens.reshape(batch_size, num_frames * num_slots, self.config.d_model)
+        layers = self.transformer.layers
+        for index, (layer, cross) in enumerate(zip(layers, cross_attention, strict=True)):
+            normed = layer.norm1(x)
+            queries = normed[:, -num_slots:] if index == len(layers) - 1 else normed
+            attended = layer.self_attn(queries, normed, normed, need_weights=False)[0]
+            x = x[:, -queries.shape[1] :] + layer.dropout1(attended)
+            x = x + cross(x)
+            x = x + layer._ff_block(layer.norm3(x))
+        output = self.slot_out(self.transformer.norm(x))
+        return history[:, -1] + output if self.config.residual else output
 
     def rollout_under(self, history: Tensor, instructions: list[str], encoder, steps: int | None = None) -> Tensor:
         """`rollout` under B instruction strings, read by `encoder` (a FrozenTextEncoder) the way this model was
