@@ -18,7 +18,8 @@ def test_the_packaged_savi_has_the_architecture_of_the_shipped_configs():
 
 
 def test_the_packaged_savi_binds_the_blocks_of_held_out_scenes(tmp_path):
-    metrics = savi_report(str(PACKAGED_SAVI), tmp_path, episodes=2, num_frames=20, picture_rows=1)
+    metrics = savi_report(str(PACKAGED_SAVI), tmp_path / "report", episodes=2, num_frames=20, picture_rows=1)
     # make recipe measured FG-ARI 0.848 over 10 episodes of 100 frames; slots that miss the blocks score about 0
     assert metrics["fg_ari"] > 0.7, metrics["fg_ari"]
     assert metrics["tracking_error"] < 0.05  # each block's slot stays on it (positions in image fractions)
+    assert sorted(path.suffix for path in (tmp_path / "report").iterdir()) == [".gif", ".json", ".png"]  # made for it

@@ -108,6 +108,7 @@ def imagination_report(
     for name, value in (("--start-frame", start_frame), ("--moving-start-frame", moving_start_frame)):
         if value < 0:
             raise ValueError(f"{name} must be >= 0, got {value}")
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
     config, state = read_stage_checkpoint(checkpoint)
     world_model, encoder = load_world_model_from(checkpoint, config, state, text_encoder, device)
     savi = load_savi_from(config, state, device)

@@ -55,6 +55,7 @@ def savi_report(
     for name, value in (("--episodes", episodes), ("--frames", num_frames), ("--picture-rows", picture_rows)):
         if value < 1:
             raise ValueError(f"{name} must be at least 1, got {value}")
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
     config, state = read_stage_checkpoint(checkpoint)
     savi = load_savi_from(config, state, device)
     seeds = list(range(seed, seed + episodes))
