@@ -12,7 +12,7 @@ from tiny_models import HISTORY, ROLLOUT, tiny_savi, tiny_slotwm_config
 
 from lerobot_slotwm.modeling_slotwm import SlotWMPolicy
 from lerobot_slotwm.quality.cli import main
-from lerobot_slotwm.quality.episodes import counterfactual_goal, named_blocks
+from lerobot_slotwm.quality.episodes import counterfactual_goal, named_blocks, render_episodes
 from lerobot_slotwm.quality.imagination import (
     MIN_BLOCK_MOTION,
     START_KINDS,
@@ -56,6 +56,20 @@ def test_counterfactual_pushes_another_block_with_a_valid_instruction_of_the_fam
                     assert not named_blocks(counterfactual, blocks) & named_blocks(goal, blocks)
     finally:
         env.close()
+
+
+def test_the_counterfactual_plays_in_the_same_scene_and_the_arm_goes_elsewhere():
+    """The oracle under the counterfactual goal starts from the episode's very first frame, then its frames part from
+    the episode's own: the pusher heads for another block."""
+    episodes = list(render_episodes("block2block", "4", 32, [100_000, 100_001], 12, False, counterfactual_frames=12))
+    for episode in episodes:
+        other = episode.counterfactual_frames
+        assert other is not None and other.shape == episode.frames.shape
+        assert np.array_equal(other[0], episode.frames[0])
+        assert not np.array_equal(other[-1], episode.frames[-1])
+    assert all(
+        episode.counterfactual_frames is None for episode in render_episodes("block2block", "4", 32, [100_000], 3)
+    )
 
 
 # --- the scores on constructed slots ------------------------------------------------------------------------------
@@ -147,7 +161,17 @@ def test_world_model_report_scores_instruction_following_from_both_starts(tiny_t
         assert scores["most_moved_block"] is None  # an unconditioned SAVi's slots have no identity
         for episode in scores["per_episode"]:
             assert episode["counterfactual"] != episode["instruction"]
-    assert "instruction following" in printed and "static start" in printed and "moving start" in printed
+    # From the static start the oracle also played the other instruction: the words change the real future too.
+    static = following["static_start"]
+    assert static["episodes_with_real_counterfactual"] == 2 and static["real_motion_change"] > 0
+    assert static["imagined_to_real_instruction_change"] > 0
+    assert "real_motion_change" not in following["moving_start"]
+    assert (
+        "instruction following" in printed
+        and "imagined / real change" in printed
+        and "static start" in printed
+        and "moving start" in printed
+    )
 
 
 def test_a_world_model_deaf_to_the_instruction_gains_nothing_from_it(tiny_t5, tmp_path, capsys):
@@ -159,6 +183,8 @@ def test_a_world_model_deaf_to_the_instruction_gains_nothing_from_it(tiny_t5, tm
         scores = following[kind]
         assert scores["ratio_true_to_counterfactual"] == 1.0 and scores["instruction_gain"] == 0.0
         assert scores["motion_change"] == 0.0 and scores["slot_error"]["true"] > 0
+        if kind == "static_start":  # the world reacts to the words, the deaf imagination not at all
+            assert scores["real_motion_change"] > 0 and scores["imagined_to_real_instruction_change"] == 0.0
         moved = scores["most_moved_block"]
         assert 0 <= moved["episodes_with_block_motion"] <= 2
         for episode in scores["per_episode"]:

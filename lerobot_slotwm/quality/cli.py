@@ -140,6 +140,11 @@ def _instruction_following_line(following: dict) -> str:
             f"{kind.replace('_', ' ')} {scores['ratio_true_to_counterfactual']:.3f}, gain "
             f"{scores['instruction_gain']:+.3f}, motion change {scores['motion_change']:.1%}"
         )
+        if "real_motion_change" in scores:  # the same change in the real future, oracle under either instruction
+            part += (
+                f" (real: {scores['real_motion_change']:.1%}; imagined / real change "
+                f"{scores['imagined_to_real_instruction_change']:.2f})"
+            )
         moved = scores["most_moved_block"]
         if moved is not None and moved["episodes_with_block_motion"]:
             part += (

@@ -42,6 +42,9 @@ class HeldOutEpisode:
     goal: Goal | None = None
     # Another goal for the same scene (see counterfactual_goal); None where the scene hosts none.
     counterfactual: Goal | None = None
+    # (N, H, W, 3) uint8: the same scene's first N frames with the oracle pushing for the counterfactual goal, what
+    # the other words really change; None when not asked for, or where that reset did not give the same first frame.
+    counterfactual_frames: np.ndarray | None = None
 
     @property
     def first_object_locations(self) -> np.ndarray:
@@ -74,8 +77,10 @@ def render_episodes(
     seeds: list[int],
     num_frames: int,
     with_labels: bool = True,
+    counterfactual_frames: int = 0,
 ) -> Iterator[HeldOutEpisode]:
-    """One oracle episode of `num_frames` square frames per seed, rendered at `image_size` (as SAVi sees them)."""
+    """One oracle episode of `num_frames` square frames per seed, rendered at `image_size` (as SAVi sees them), and
+    with `counterfactual_frames` > 0 that many frames of the same scene under its counterfactual goal."""
     if num_frames < 1:
         raise ValueError(f"An episode needs at least 1 frame, got num_frames={num_frames}")
     env = LanguageTableEnv(
@@ -84,7 +89,12 @@ def render_episodes(
     oracle = ScriptedOracle(env)
     try:
         for seed in seeds:
-            yield _render_episode(env, oracle, seed, num_frames, with_labels)
+            episode = _render_episode(env, oracle, seed, num_frames, with_labels)
+            if episode.counterfactual is not None and counterfactual_frames:
+                frames = _oracle_frames(env, oracle, seed, counterfactual_frames, episode.counterfactual)
+                if np.array_equal(frames[0], episode.frames[0]):
+                    episode.counterfactual_frames = frames
+            yield episode
     finally:
         env.close()
 
@@ -116,6 +126,19 @@ def _render_episode(env, oracle, seed: int, num_frames: int, with_labels: bool) 
         goal=env.goal,
         counterfactual=counterfactual,
     )
+
+
+def _oracle_frames(env, oracle, seed: int, num_frames: int, goal: Goal) -> np.ndarray:
+    """The first frames of seed's scene with the oracle pushing for `goal` (the reset places the seed's layout again;
+    the caller checks that it did)."""
+    observation, _ = env.reset(seed=seed, options={"goal": goal})
+    oracle.reset()
+    frames = []
+    for t in range(num_frames):
+        frames.append(np.array(observation["rgb"], dtype=np.uint8))
+        if t + 1 < num_frames:
+            observation, *_ = env.step(oracle.act())
+    return np.stack(frames)
 
 
 def counterfactual_goal(

@@ -23,7 +23,10 @@ ratio true / counterfactual (1 for a model deaf to the instruction); the instruc
 copy; and the motion change, how far the two rollouts lie apart relative to how far the true one moves from the last
 slots. Where slots have an identity (a conditioned SAVi: each block slot starts on one block, `slot_objects`) also
 how often the block slot that each rollout moves most is the block that really moves most, and the block that
-instruction names.
+instruction names. From the static start the scene is also played by the oracle under the counterfactual goal, so
+the words' real effect is known: `real_motion_change`, how far the real futures under the two instructions lie apart
+relative to how far the true one moves, and `imagined_to_real_instruction_change`, the imagination's change over the
+real one (1 for a model that reacts to the words as much as the world does).
 
 FVD, the paper's video score, needs the weights of a Kinetics-400 I3D network. No installable package ships them
 (`cd-fvd` downloads them on first use) and nothing may be downloaded at run time, so FVD is not computed.
@@ -117,7 +120,11 @@ def imagination_report(
     seeds = list(range(seed, seed + episodes))
     windows = {kind: start_window(kind, moving_start_frame, history, steps) for kind in START_KINDS}
     num_frames = max(start_frame + history + steps, *(future[-1] + 1 for _, future in windows.values()))
-    scenes = render_episodes(task, blocks, config.savi.image_size, seeds, num_frames, with_labels=False)
+    static_future = windows["static_start"][1]
+    scenes = render_episodes(
+        task, blocks, config.savi.image_size, seeds, num_frames, with_labels=False,
+        counterfactual_frames=static_future[-1] + 1,
+    )  # fmt: skip
     per_episode, shown, following, without_counterfactual = [], [], {kind: [] for kind in START_KINDS}, []
     for episode in tqdm(scenes, total=episodes, desc="world model imagination", unit="episode"):
         frames, slots = encode_episode(savi, episode, device)
@@ -129,8 +136,14 @@ def imagination_report(
             without_counterfactual.append(episode.seed)
             continue
         order = slot_objects(savi, episode.frames[0], episode.first_object_locations)
+        counterfactual_slots = None  # SAVi's slots of the real future under the other words, from the static start
+        if episode.counterfactual_frames is not None:
+            counterfactual_slots = encode_frames(savi, episode.counterfactual_frames, episode, device)[1]
         for kind, (past, future) in windows.items():
-            following[kind].append(follow_instructions(world_model, encoder, episode, slots, past, future, order))
+            real_counterfactual = counterfactual_slots[future] if kind == "static_start" else None
+            following[kind].append(
+                follow_instructions(world_model, encoder, episode, slots, past, future, order, real_counterfactual)
+            )
     write_pictures(out_dir, shown)
     per_step = {
         group: {score: np.mean([episode[group][score] for episode in per_episode], axis=0).tolist() for score in scores}
@@ -175,7 +188,12 @@ def imagination_report(
 @torch.no_grad()
 def encode_episode(savi: SAVi, episode: HeldOutEpisode, device: str) -> tuple[Tensor, Tensor]:
     """The episode's frames (N, 3, H, W) in [0, 1] and SAVi's slots of them (N, K, D), encoded from its start."""
-    frames = frames_from_uint8(episode.frames)
+    return encode_frames(savi, episode.frames, episode, device)
+
+
+def encode_frames(savi: SAVi, pixels: np.ndarray, episode: HeldOutEpisode, device: str) -> tuple[Tensor, Tensor]:
+    """`encode_episode` for other uint8 frames (N, H, W, 3) of the episode's scene, from the same first frame."""
+    frames = frames_from_uint8(pixels)
     positions = conditioning(savi, episode.first_object_locations, device)
     return frames, savi.encode(to_savi_range(frames)[None].to(device), positions)[0]
 
@@ -250,9 +268,12 @@ def follow_instructions(
     past: list[int],
     future: list[int],
     order: list[int] | None,
+    real_counterfactual: Tensor | None = None,
 ) -> dict:
     """One episode's rollouts from one start under its own and its counterfactual instruction, scored. `order`: the
-    object each conditioned slot starts on (`slot_objects`), None for slots without an identity.
+    object each conditioned slot starts on (`slot_objects`), None for slots without an identity. `real_counterfactual`
+    (steps, K, D): SAVi's slots of the real future under the counterfactual goal, where it was rendered, to compare
+    how far the words move the imagination with how far they move the world.
 
     Each instruction is rolled out on its own (batch of one), so a model that ignores the words gives the two
     bit-identical rollouts.
@@ -269,6 +290,9 @@ def follow_instructions(
         "counterfactual": episode.counterfactual.instruction,
         **score_instruction_pair(slots[future].cpu(), last, true, counterfactual),
     }
+    if real_counterfactual is not None:
+        record["real_instruction_change"] = float((slots[future].cpu() - real_counterfactual.cpu()).norm())
+        record["real_motion"] = float((slots[future].cpu() - last[None]).norm())
     if order is not None:
         blocks = episode.block_names
         slot_blocks = [blocks[order[slot]] for slot in range(len(blocks))]
@@ -330,6 +354,14 @@ def summarise_instruction_following(records: list[dict], identity: bool) -> dict
         ),
         "most_moved_block": None,
     }
+    with_real = [r for r in records if "real_instruction_change" in r]
+    if with_real:  # the words' effect on the real future, and how much of it the imagination shows
+        real_change = mean(r["real_instruction_change"] for r in with_real)
+        summary["real_motion_change"] = _ratio(real_change, mean(r["real_motion"] for r in with_real))
+        summary["imagined_to_real_instruction_change"] = _ratio(
+            mean(r["instruction_change"] for r in with_real), real_change
+        )
+        summary["episodes_with_real_counterfactual"] = len(with_real)
     if identity:
         blocks = [r["blocks"] for r in records]
         moving = [b for b in blocks if b["real_most_moved"] is not None]
