@@ -161,8 +161,14 @@ def test_action_decoder_trains_the_same_on_stored_world_model_rollouts(stage_che
     batch = slots_batch(HISTORY)
     stored_batch = imagined_batch(stored, batch)
     calls = {"live": 0, "stored": 0}
-    for name, policy in (("live", live), ("stored", stored)):
-        policy.world_model.register_forward_hook(lambda *_, name=name: calls.__setitem__(name, calls[name] + 1))
+    for name, policy in (("live", live), ("stored", stored)):  # count the world model's one-step predictions
+        predict = policy.world_model._predict
+
+        def counted(*args, name=name, predict=predict):
+            calls[name] += 1
+            return predict(*args)
+
+        policy.world_model._predict = counted
     live_losses = overfit(live, batch, steps=5)
     stored_losses = overfit(stored, stored_batch, steps=5)
     assert stored_losses == pytest.approx(live_losses, rel=1e-5)
