@@ -191,6 +191,7 @@ def encode_episode(savi: SAVi, episode: HeldOutEpisode, device: str) -> tuple[Te
     return encode_frames(savi, episode.frames, episode, device)
 
 
+@torch.no_grad()
 def encode_frames(savi: SAVi, pixels: np.ndarray, episode: HeldOutEpisode, device: str) -> tuple[Tensor, Tensor]:
     """`encode_episode` for other uint8 frames (N, H, W, 3) of the episode's scene, from the same first frame."""
     frames = frames_from_uint8(pixels)
