@@ -127,7 +127,7 @@ def imagination_report(
     )  # fmt: skip
     per_episode, shown, following, without_counterfactual = [], [], {kind: [] for kind in START_KINDS}, []
     for episode in tqdm(scenes, total=episodes, desc="world model imagination", unit="episode"):
-        frames, slots = encode_episode(savi, episode, device)
+        frames, slots = encode_frames(savi, episode.frames, episode, device)
         rollout = imagine(savi, world_model, encoder, episode, frames, slots, start_frame, history, steps)
         per_episode.append(score_rollout(rollout))
         if len(shown) < picture_episodes:
@@ -186,14 +186,9 @@ def imagination_report(
 
 
 @torch.no_grad()
-def encode_episode(savi: SAVi, episode: HeldOutEpisode, device: str) -> tuple[Tensor, Tensor]:
-    """The episode's frames (N, 3, H, W) in [0, 1] and SAVi's slots of them (N, K, D), encoded from its start."""
-    return encode_frames(savi, episode.frames, episode, device)
-
-
-@torch.no_grad()
 def encode_frames(savi: SAVi, pixels: np.ndarray, episode: HeldOutEpisode, device: str) -> tuple[Tensor, Tensor]:
-    """`encode_episode` for other uint8 frames (N, H, W, 3) of the episode's scene, from the same first frame."""
+    """uint8 frames (N, H, W, 3) of the episode's scene (its own, or the counterfactual's from the same first frame)
+    -> the frames (N, 3, H, W) in [0, 1] and SAVi's slots of them (N, K, D), encoded from the first."""
     frames = frames_from_uint8(pixels)
     positions = conditioning(savi, episode.first_object_locations, device)
     return frames, savi.encode(to_savi_range(frames)[None].to(device), positions)[0]
@@ -284,16 +279,16 @@ def follow_instructions(
         world_model.rollout_under(history, [goal.instruction], encoder, len(future))[0].cpu()
         for goal in (episode.goal, episode.counterfactual)
     )
-    last = slots[past[-1]].cpu()
+    last, real_future = slots[past[-1]].cpu(), slots[future].cpu()
     record = {
         "seed": episode.seed,
         "instruction": episode.goal.instruction,
         "counterfactual": episode.counterfactual.instruction,
-        **score_instruction_pair(slots[future].cpu(), last, true, counterfactual),
+        **score_instruction_pair(real_future, last, true, counterfactual),
     }
     if real_counterfactual is not None:
-        record["real_instruction_change"] = float((slots[future].cpu() - real_counterfactual.cpu()).norm())
-        record["real_motion"] = float((slots[future].cpu() - last[None]).norm())
+        record["real_instruction_change"] = float((real_future - real_counterfactual.cpu()).norm())
+        record["real_motion"] = float((real_future - last[None]).norm())
     if order is not None:
         blocks = episode.block_names
         slot_blocks = [blocks[order[slot]] for slot in range(len(blocks))]
