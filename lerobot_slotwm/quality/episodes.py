@@ -99,22 +99,28 @@ def render_episodes(
         env.close()
 
 
-def _render_episode(env, oracle, seed: int, num_frames: int, with_labels: bool) -> HeldOutEpisode:
-    observation, _ = env.reset(seed=seed)
+def _oracle_observations(env, oracle, seed: int, num_frames: int, goal: Goal | None = None) -> Iterator[dict]:
+    """The `num_frames` observations of seed's scene with the oracle pushing (for `goal`, else the seed's own goal),
+    one env step between them; while the caller holds one, the env is in that frame's state."""
+    observation, _ = env.reset(seed=seed, options=None if goal is None else {"goal": goal})
     oracle.reset()
-    block_names = tuple(env.scene.block_names)
-    counterfactual = counterfactual_goal(env.goal, block_names, seed, env.success_threshold)
+    for t in range(num_frames):
+        yield observation
+        if t + 1 < num_frames:
+            observation, *_ = env.step(oracle.act())
+
+
+def _render_episode(env, oracle, seed: int, num_frames: int, with_labels: bool) -> HeldOutEpisode:
     labeller = None
     frames, labels, object_locations = [], [], []
-    for t in range(num_frames):
+    for observation in _oracle_observations(env, oracle, seed, num_frames):
         frames.append(np.array(observation["rgb"], dtype=np.uint8))
         object_locations.append(observation["object_locations"])
         if with_labels:
             body_ids, names_by_id = env.segmentation()
             labeller = labeller or ObjectLabeller(names_by_id)
             labels.append(labeller(body_ids))
-        if t + 1 < num_frames:
-            observation, *_ = env.step(oracle.act())
+    block_names = tuple(env.scene.block_names)
     return HeldOutEpisode(
         seed=seed,
         instruction=env.task_description,
@@ -124,21 +130,16 @@ def _render_episode(env, oracle, seed: int, num_frames: int, with_labels: bool) 
         object_locations=np.stack(object_locations).astype(np.float32),
         block_names=block_names,
         goal=env.goal,
-        counterfactual=counterfactual,
+        counterfactual=counterfactual_goal(env.goal, block_names, seed, env.success_threshold),
     )
 
 
 def _oracle_frames(env, oracle, seed: int, num_frames: int, goal: Goal) -> np.ndarray:
     """The first frames of seed's scene with the oracle pushing for `goal` (the reset places the seed's layout again;
     the caller checks that it did)."""
-    observation, _ = env.reset(seed=seed, options={"goal": goal})
-    oracle.reset()
-    frames = []
-    for t in range(num_frames):
-        frames.append(np.array(observation["rgb"], dtype=np.uint8))
-        if t + 1 < num_frames:
-            observation, *_ = env.step(oracle.act())
-    return np.stack(frames)
+    return np.stack(
+        [np.array(o["rgb"], dtype=np.uint8) for o in _oracle_observations(env, oracle, seed, num_frames, goal)]
+    )
 
 
 def counterfactual_goal(
