@@ -174,7 +174,7 @@ def test_baseline_steps_that_contradict_an_existing_plan_are_refused_naming_the_
 
 
 def test_malformed_baseline_steps_are_refused_by_flag(tmp_path, capsys):
-    for value in ("act=0", "sac=100", "act"):
+    for value in ("act=0", "sac=100", "act", "act_3x=900"):
         with pytest.raises(SystemExit) as exit_info:
             parse_args([f"--out={tmp_path}", "--baseline-steps", value])
         assert exit_info.value.code == 2
@@ -198,3 +198,34 @@ def test_the_report_shows_whether_the_imagination_follows_the_instruction_per_st
     assert "| static | 0.0100 | 0.0200 | 0.0400 | 0.500 | 0.250 | 0.250 |" in table
     assert "| moving | 1.0000 | 1.0000 | 2.0000 | 1.000 | 0.000 | 0.250 |" in table
     assert instruction_following_table(None) == []  # a world-model report written before the measure existed
+
+
+def test_acts_two_budgets_come_from_one_run_and_diffusion_trains_each(tmp_path):
+    # ACT's learning rate is constant: its 3x run's checkpoint at the first third is the one-budget model.
+    commands = planned_commands(tmp_path, "--rows", "act", "act_3x", "--baseline-steps", "act=300")
+    (train,) = [line for line in commands if "7. train ACT" in line]
+    assert "--steps=900" in train and "--save_freq=300 " in train and "3x the training time" in train
+    act_eval, act_3x_eval = [line for line in commands if "lerobot-eval" in line]
+    checkpoints = tmp_path / "train" / "act_3x" / "checkpoints"
+    assert f"--policy.path={checkpoints / '000300' / 'pretrained_model'} " in act_eval
+    assert f"--policy.path={checkpoints / 'last' / 'pretrained_model'} " in act_3x_eval
+    # Diffusion Policy's learning rate decays over the run: each budget is a run of its own, warm-up included.
+    commands = planned_commands(tmp_path, "--rows", "diffusion", "diffusion_3x", "--baseline-steps", "diffusion=100")
+    one, longer = [line for line in commands if "7. train Diffusion" in line]
+    assert "--steps=100" in one and "--policy.scheduler_warmup_steps=5 " in one
+    assert "--steps=300" in longer and "--policy.scheduler_warmup_steps=15 " in longer
+
+
+def test_each_of_our_rows_is_divided_by_the_best_peer_of_the_same_budget(tmp_path):
+    import json
+
+    from lerobot_slotwm.pipeline.report import ratio_table
+
+    layout = Layout(tmp_path)
+    for row, success in {"no_world_model": 50.0, "act": 20.0, "diffusion": 25.0, "act_3x": 40.0}.items():
+        info = layout.eval_dir(row, "seen_0.05") / "eval_info.json"
+        info.parent.mkdir(parents=True)
+        info.write_text(json.dumps({"overall": {"pc_success": success}}))
+    (line,) = [line for line in ratio_table(layout) if "ours w/o world model" in line]
+    assert "| 2.00x (best: Diffusion Policy 25.0%) | not run |" in line  # not the 3x row's 40 %
+    assert not [line for line in ratio_table(layout) if line.startswith("| ours (10 future steps)")]

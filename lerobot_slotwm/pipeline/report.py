@@ -29,6 +29,8 @@ ROWS = {
     "future_5": "5 future steps",
     "diffusion": "Diffusion Policy (LeRobot), reads the instruction",
     "act": "ACT (LeRobot), reads the instruction",
+    "diffusion_3x": "Diffusion Policy (LeRobot), reads the instruction, 3x the training time",
+    "act_3x": "ACT (LeRobot), reads the instruction, 3x the training time",
     "diffusion_blind": "Diffusion Policy (LeRobot), reads no instruction: chance level",
     "act_blind": "ACT (LeRobot), reads no instruction: chance level",
 }
@@ -36,14 +38,27 @@ SLOTWM_ROWS = ("ours", "no_world_model", "future_1", "future_5")
 # LeRobot's policies, unchanged. Those that read the instruction get its frozen embedding as
 # observation.environment_state (`slotwm-data collect --instruction-state`, `--env.instruction_state=true`); the
 # blind ones see only the frames and the robot state, so with four blocks on the board they can only guess the goal.
-BASELINE_ROWS = ("diffusion", "act", "diffusion_blind", "act_blind")
-INSTRUCTED_BASELINE_ROWS = ("diffusion", "act")
+# The "_3x" rows train for LONGER_BUDGET times their row's steps: whether the peers are still learning.
+BASELINE_ROWS = ("diffusion", "act", "diffusion_3x", "act_3x", "diffusion_blind", "act_blind")
+INSTRUCTED_BASELINE_ROWS = ("diffusion", "act", "diffusion_3x", "act_3x")
+EQUAL_BUDGET_PEERS = ("diffusion", "act")  # trained for the wall time of our training: what ours is compared with
+LONGER_BUDGET = 3
 DEFAULT_ROWS = tuple(row for row in ROWS if row in SLOTWM_ROWS or row in INSTRUCTED_BASELINE_ROWS)
 
 
 def baseline_policy(row: str) -> str:
     """The LeRobot policy type of a baseline row."""
-    return row.removesuffix("_blind")
+    return row.removesuffix("_blind").removesuffix("_3x")
+
+
+def budget_multiple(row: str) -> int:
+    """How many times its one-budget row's steps a baseline row trains for."""
+    return LONGER_BUDGET if row.endswith("_3x") else 1
+
+
+def one_budget_row(row: str) -> str:
+    """The row whose steps a longer-budget row multiplies ("act_3x" -> "act")."""
+    return row.removesuffix("_3x")
 
 
 @dataclass(frozen=True)
@@ -228,25 +243,30 @@ def paper_table() -> list[str]:
 
 
 def ratio_table(layout: Layout) -> list[str]:
-    """ours / the better of the instruction-reading Diffusion Policy and ACT, per column."""
-    cells = []
-    for column in COLUMNS:
-        ours = cell_result(layout, "ours", column)
-        baselines = {row: cell_result(layout, row, column) for row in INSTRUCTED_BASELINE_ROWS}
-        if ours is None or any(result is None for result in baselines.values()):
-            cells.append("not run")
-            continue
-        best_row = max(baselines, key=lambda row: baselines[row]["pc_success"])
-        best = baselines[best_row]["pc_success"]
-        ratio = (
-            "∞" if best == 0 and ours["pc_success"] > 0 else "—" if best == 0 else f"{ours['pc_success'] / best:.2f}x"
-        )
-        cells.append(f"{ratio} (best: {ROWS[best_row].split(' (')[0]} {best:.1f}%)")
-    return [
+    """Each of our rows that ran / the better of the instruction-reading Diffusion Policy and ACT trained for the same
+    time, per column."""
+    lines = [
         "| | " + " | ".join(column.label for column in COLUMNS.values()) + " |",
         "|---|" + "---|" * len(COLUMNS),
-        "| ours / best instruction-reading LeRobot policy | " + " | ".join(cells) + " |",
     ]
+    for row in SLOTWM_ROWS:
+        if all(cell_result(layout, row, column) is None for column in COLUMNS):
+            continue
+        cells = []
+        for column in COLUMNS:
+            ours = cell_result(layout, row, column)
+            peers = {peer: cell_result(layout, peer, column) for peer in EQUAL_BUDGET_PEERS}
+            peers = {peer: result for peer, result in peers.items() if result is not None}
+            if ours is None or not peers:
+                cells.append("not run")
+                continue
+            best_row = max(peers, key=lambda peer: peers[peer]["pc_success"])
+            best, mine = peers[best_row]["pc_success"], ours["pc_success"]
+            ratio = "∞" if best == 0 and mine > 0 else "—" if best == 0 else f"{mine / best:.2f}x"
+            missing = "" if len(peers) == len(EQUAL_BUDGET_PEERS) else ", the other not run"
+            cells.append(f"{ratio} (best: {ROWS[best_row].split(' (')[0]} {best:.1f}%{missing})")
+        lines.append(f"| {ROWS[row]} / best instruction-reading LeRobot policy | " + " | ".join(cells) + " |")
+    return lines
 
 
 def training_runs() -> dict[str, str]:
@@ -422,6 +442,12 @@ def setup_section(layout: Layout, settings: dict) -> list[str]:
         if plan is None:
             lines.append(f"- {ROWS[row]}: not trained.")
             continue
+        if "multiple_of" in plan:
+            lines.append(
+                f"- {ROWS[row]}: {plan['steps']} steps, {budget_multiple(row)}x those of {ROWS[plan['multiple_of']]}. "
+                f"Flags: `{' '.join(plan['flags'])}`."
+            )
+            continue
         if plan["budget_from"] == "--baseline-steps":
             lines.append(
                 f"- {ROWS[row]}: {plan['steps']} steps, given by --baseline-steps (an earlier run's plan, no probe "
@@ -551,6 +577,8 @@ PLOT_COLOURS = {
     "future_5": (44, 160, 44),
     "diffusion": (31, 119, 180),
     "act": (140, 86, 75),
+    "diffusion_3x": (23, 190, 207),
+    "act_3x": (227, 119, 194),
     "diffusion_blind": (158, 202, 225),
     "act_blind": (196, 156, 148),
 }

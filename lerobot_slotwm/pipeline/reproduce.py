@@ -18,7 +18,9 @@
         took together (or --baseline-minutes), turned into steps by a short measured probe of each. They read the
         instruction's frozen embedding as observation.environment_state: the same demos are collected once more
         with `--instruction-state`, and they run with `--env.instruction_state=true`; `--rows act_blind
-        diffusion_blind` trains them without it (a chance level: four blocks, no word of which to push)
+        diffusion_blind` trains them without it (a chance level: four blocks, no word of which to push), and
+        `act_3x diffusion_3x` for 3x their steps (whether they still learn; ACT, whose learning rate is constant,
+        trains once for both of its rows when both are asked: its run's checkpoint at the first third is the other)
      8. `select_action` milliseconds of every policy (`slotwm-quality latency`)
      9. lerobot-eval of every row on every column (same --seed and --episodes for all)
     10. <out>/RESULTS.md and <out>/success_vs_threshold.png (`slotwm-reproduce-report`; rewritten after every
@@ -77,8 +79,10 @@ from lerobot_slotwm.pipeline.report import (
     ROWS,
     Layout,
     baseline_policy,
+    budget_multiple,
     ledger_entries,
     logged_step_seconds,
+    one_budget_row,
     read_json,
     wall_seconds,
     write_report,
@@ -126,11 +130,24 @@ def now() -> str:
     return datetime.datetime.now().isoformat(timespec="seconds")
 
 
-def final_checkpoint(output: Path, steps: int) -> Path:
-    """The checkpoint lerobot-train writes after its last step: the sign that a training run finished."""
+def checkpoint_at(output: Path, step: int, total_steps: int) -> Path:
+    """The checkpoint lerobot-train writes at `step` of a `total_steps` run."""
     from lerobot.common.train_utils import get_step_identifier  # lerobot takes seconds to import: only when needed
 
-    return output / "checkpoints" / get_step_identifier(steps, steps) / "pretrained_model"
+    return output / "checkpoints" / get_step_identifier(step, total_steps) / "pretrained_model"
+
+
+def final_checkpoint(output: Path, steps: int) -> Path:
+    """The checkpoint lerobot-train writes after its last step: the sign that a training run finished."""
+    return checkpoint_at(output, steps, steps)
+
+
+def learning_rate_is_constant(policy: str) -> bool:
+    """Whether LeRobot trains `policy` without a learning-rate schedule (ACT; Diffusion Policy decays it): then a run's
+    checkpoint at step N is the model a run of N steps ends with (same seed, same data order)."""
+    from lerobot.policies.factory import make_policy_config
+
+    return make_policy_config(policy).get_scheduler_preset() is None
 
 
 class Experiment:
@@ -282,14 +299,38 @@ class Experiment:
         for row in BASELINE_ROWS:
             if row not in self.args.rows:
                 continue
+            longer = self.longer_run_holding(row)
+            if longer is not None:
+                print(f"[reproduce] 7. {ROWS[row]}: the checkpoint {ROWS[longer]} writes at this row's steps")
+                continue
             steps = self.baseline_steps(row)
             if steps is None:  # dry run: the probe has not run
                 print(f"[reproduce] 7. train {ROWS[row]}: {BASELINE_CHECKPOINTS} checkpoints, steps from the probe")
                 continue
+            # A longer run saves at every multiple of its one-budget row's steps, so that it holds that row's model.
+            save_freq = steps // budget_multiple(row) if budget_multiple(row) > 1 else steps / BASELINE_CHECKPOINTS
             self.train(
                 row, f"7. train {ROWS[row]}", None, steps, *self.baseline_flags(row, steps),
-                f"--save_freq={math.ceil(steps / BASELINE_CHECKPOINTS)}", f"--log_freq={min(50, steps)}",
+                f"--save_freq={math.ceil(save_freq)}", f"--log_freq={min(50, steps)}",
             )  # fmt: skip
+
+    def longer_run_holding(self, row: str) -> str | None:
+        """The longer-budget row asked for beside `row` whose run holds `row`'s model, or None: with a constant
+        learning rate one run of 3x the steps gives both rows, so `row` is not trained on its own."""
+        longer = f"{row}_3x"
+        if longer not in self.args.rows or not learning_rate_is_constant(baseline_policy(row)):
+            return None
+        return longer
+
+    def policy_checkpoint(self, row: str) -> Path:
+        """The checkpoint that a row's evaluation and latency read."""
+        longer = self.longer_run_holding(row) if row in BASELINE_ROWS else None
+        if longer is None:
+            return self.layout.checkpoint(row)
+        steps = self.baseline_steps(row)
+        if steps is None:  # dry run: the probe has not run
+            return self.layout.train_dir(longer) / "checkpoints" / f"<{row}'s steps>" / "pretrained_model"
+        return checkpoint_at(self.layout.train_dir(longer), steps, steps * budget_multiple(longer))
 
     def baseline_flags(self, row: str, steps: int) -> list[str]:
         if row in INSTRUCTED_BASELINE_ROWS:
@@ -308,6 +349,8 @@ class Experiment:
     def baseline_steps(self, row: str) -> int | None:
         """Steps that fill the budget at the speed a short probe run measured; fixed once written (a rerun keeps it)."""
         plan_path = self.layout.baseline_plan(row)
+        if budget_multiple(row) > 1:
+            return self.longer_baseline_steps(row, plan_path)
         given = self.args.baseline_steps.get(row)
         if given is not None:
             return self.given_baseline_steps(row, plan_path, given)
@@ -326,6 +369,17 @@ class Experiment:
                 return None
             self.write_baseline_plan(row, plan_path, budget_s, budget_from, log)
         return read_json(plan_path)["steps"]
+
+    def longer_baseline_steps(self, row: str, plan_path: Path) -> int | None:
+        """A multiple of its one-budget row's steps (probed or given), planned with them."""
+        base = one_budget_row(row)
+        base_steps = self.baseline_steps(base)
+        if base_steps is None:
+            return None
+        steps = base_steps * budget_multiple(row)
+        if not plan_path.exists() and not self.dry_run:
+            write_plan(plan_path, {"steps": steps, "multiple_of": base, "flags": self.baseline_flags(row, steps)})
+        return steps
 
     def given_baseline_steps(self, row: str, plan_path: Path, steps: int) -> int:
         """--baseline-steps: an earlier run's plan repeated (on another machine, where its checkpoints are not), no
@@ -378,7 +432,7 @@ class Experiment:
             out = self.layout.latency(row)
             self.run(f"latency_{row}", f"8. select_action latency, {ROWS[row]}", out, [
                 str(BIN / "slotwm-quality"), "latency",
-                f"--policy={self.layout.checkpoint(row)}", "--rounds=1", f"--calls-per-round={self.args.latency_calls}",
+                f"--policy={self.policy_checkpoint(row)}", "--rounds=1", f"--calls-per-round={self.args.latency_calls}",
                 f"--out={out}",
             ])  # fmt: skip
 
@@ -393,7 +447,7 @@ class Experiment:
                 else:
                     inputs = [] if row in BASELINE_ROWS else object_locations_env_flags(args.savi_flag)
                 command = eval_command(
-                    self.layout.checkpoint(row), out, args.episodes, args.eval_batch_size,
+                    self.policy_checkpoint(row), out, args.episodes, args.eval_batch_size,
                     *COLUMNS[column].env_flags(), f"--env.episode_length={args.episode_length}", f"--seed={args.seed}",
                     *inputs, async_envs=args.async_envs,
                 )  # fmt: skip
@@ -562,8 +616,8 @@ def parse_baseline_steps(parser: argparse.ArgumentParser, values: list[str]) -> 
     steps = {}
     for value in values:
         row, _, count = value.partition("=")
-        if row not in BASELINE_ROWS or not count.isdigit() or int(count) < 1:
-            rows = list(BASELINE_ROWS)
+        rows = [row for row in BASELINE_ROWS if budget_multiple(row) == 1]  # a longer row's steps follow from these
+        if row not in rows or not count.isdigit() or int(count) < 1:
             parser.error(f"--baseline-steps takes ROW=STEPS with ROW in {rows} and STEPS >= 1, got {value!r}")
         steps[row] = int(count)
     return steps
