@@ -3,6 +3,7 @@
 import contextlib
 import importlib.metadata
 import io
+import json
 from pathlib import Path
 
 import pytest
@@ -200,25 +201,41 @@ def test_the_report_shows_whether_the_imagination_follows_the_instruction_per_st
     assert instruction_following_table(None) == []  # a world-model report written before the measure existed
 
 
-def test_acts_two_budgets_come_from_one_run_and_diffusion_trains_each(tmp_path):
-    # ACT's learning rate is constant: its 3x run's checkpoint at the first third is the one-budget model.
+def test_the_longer_budget_trains_3x_the_steps_and_saves_at_each_budget(tmp_path):
     commands = planned_commands(tmp_path, "--rows", "act", "act_3x", "--baseline-steps", "act=300")
-    (train,) = [line for line in commands if "7. train ACT" in line]
-    assert "--steps=900" in train and "--save_freq=300 " in train and "3x the training time" in train
-    act_eval, act_3x_eval = [line for line in commands if "lerobot-eval" in line]
-    checkpoints = tmp_path / "train" / "act_3x" / "checkpoints"
-    assert f"--policy.path={checkpoints / '000300' / 'pretrained_model'} " in act_eval
-    assert f"--policy.path={checkpoints / 'last' / 'pretrained_model'} " in act_3x_eval
-    # Diffusion Policy's learning rate decays over the run: each budget is a run of its own, warm-up included.
-    commands = planned_commands(tmp_path, "--rows", "diffusion", "diffusion_3x", "--baseline-steps", "diffusion=100")
-    one, longer = [line for line in commands if "7. train Diffusion" in line]
-    assert "--steps=100" in one and "--policy.scheduler_warmup_steps=5 " in one
+    one, longer = [line for line in commands if "7. train ACT" in line]
+    assert "--steps=300" in one and "--steps=900" in longer and "--save_freq=300 " in longer
+    act_3x = tmp_path / "train" / "act_3x" / "checkpoints" / "last" / "pretrained_model"
+    assert f"--policy.path={act_3x} " in [line for line in commands if "lerobot-eval" in line][1]
+    commands = planned_commands(tmp_path, "--rows", "diffusion_3x", "--baseline-steps", "diffusion=100")
+    (longer,) = [line for line in commands if "7. train Diffusion" in line]
     assert "--steps=300" in longer and "--policy.scheduler_warmup_steps=15 " in longer
 
 
-def test_each_of_our_rows_is_divided_by_the_best_peer_of_the_same_budget(tmp_path):
-    import json
+def test_acts_longer_run_goes_on_from_its_finished_run_and_diffusions_starts_afresh(tmp_path):
+    from lerobot_slotwm.pipeline.commands import train_command
+    from lerobot_slotwm.pipeline.reproduce import Experiment
 
+    args = ["--rows", "act", "act_3x", "diffusion", "diffusion_3x"]
+    experiment = Experiment(parse_args([f"--out={tmp_path}", *args, "--baseline-steps", "act=300",
+                                        "--baseline-steps", "diffusion=100"]))  # fmt: skip
+    layout = experiment.layout
+    for row, step in (("act", "000300"), ("diffusion", "000100")):
+        model = layout.train_dir(row) / "checkpoints" / step / "pretrained_model"
+        model.mkdir(parents=True)
+        (model / "model.safetensors").write_text(row)
+    for row in ("act_3x", "diffusion_3x"):
+        experiment.baseline_steps(row)
+        experiment.continue_one_budget_run(row)
+    resumed = layout.train_dir("act_3x") / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"
+    assert resumed.read_text() == "act"
+    assert "--resume=true" in train_command(layout.train_dir("act_3x"), None)
+    plan = json.loads(layout.baseline_plan("act_3x").read_text())
+    assert plan["steps"] == 900 and plan["continued_from"].endswith("act/checkpoints/000300")
+    assert not layout.train_dir("diffusion_3x").exists()  # its learning rate decays: a run of its own
+
+
+def test_each_of_our_rows_is_divided_by_the_best_peer_of_the_same_budget(tmp_path):
     from lerobot_slotwm.pipeline.report import ratio_table
 
     layout = Layout(tmp_path)

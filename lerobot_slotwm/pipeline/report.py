@@ -443,9 +443,11 @@ def setup_section(layout: Layout, settings: dict) -> list[str]:
             lines.append(f"- {ROWS[row]}: not trained.")
             continue
         if "multiple_of" in plan:
+            source = plan.get("continued_from")
+            going_on = f", going on from its run's last checkpoint ({source})" if source else ""
             lines.append(
-                f"- {ROWS[row]}: {plan['steps']} steps, {budget_multiple(row)}x those of {ROWS[plan['multiple_of']]}. "
-                f"Flags: `{' '.join(plan['flags'])}`."
+                f"- {ROWS[row]}: {plan['steps']} steps, {budget_multiple(row)}x those of {ROWS[plan['multiple_of']]}"
+                f"{going_on}. Flags: `{' '.join(plan['flags'])}`."
             )
             continue
         if plan["budget_from"] == "--baseline-steps":

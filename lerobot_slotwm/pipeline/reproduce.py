@@ -20,7 +20,8 @@
         with `--instruction-state`, and they run with `--env.instruction_state=true`; `--rows act_blind
         diffusion_blind` trains them without it (a chance level: four blocks, no word of which to push), and
         `act_3x diffusion_3x` for 3x their steps (whether they still learn; ACT, whose learning rate is constant,
-        trains once for both of its rows when both are asked: its run's checkpoint at the first third is the other)
+        goes on from its one-budget run where that has finished, so `--rows act` now and `--rows act_3x` later
+        cost 3x the budget in all)
      8. `select_action` milliseconds of every policy (`slotwm-quality latency`)
      9. lerobot-eval of every row on every column (same --seed and --episodes for all)
     10. <out>/RESULTS.md and <out>/success_vs_threshold.png (`slotwm-reproduce-report`; rewritten after every
@@ -46,6 +47,7 @@ import json
 import math
 import os
 import shlex
+import shutil
 import statistics
 import subprocess
 import sys
@@ -130,21 +132,16 @@ def now() -> str:
     return datetime.datetime.now().isoformat(timespec="seconds")
 
 
-def checkpoint_at(output: Path, step: int, total_steps: int) -> Path:
-    """The checkpoint lerobot-train writes at `step` of a `total_steps` run."""
-    from lerobot.common.train_utils import get_step_identifier  # lerobot takes seconds to import: only when needed
-
-    return output / "checkpoints" / get_step_identifier(step, total_steps) / "pretrained_model"
-
-
 def final_checkpoint(output: Path, steps: int) -> Path:
     """The checkpoint lerobot-train writes after its last step: the sign that a training run finished."""
-    return checkpoint_at(output, steps, steps)
+    from lerobot.common.train_utils import get_step_identifier  # lerobot takes seconds to import: only when needed
+
+    return output / "checkpoints" / get_step_identifier(steps, steps) / "pretrained_model"
 
 
 def learning_rate_is_constant(policy: str) -> bool:
-    """Whether LeRobot trains `policy` without a learning-rate schedule (ACT; Diffusion Policy decays it): then a run's
-    checkpoint at step N is the model a run of N steps ends with (same seed, same data order)."""
+    """Whether LeRobot trains `policy` without a learning-rate schedule (ACT; Diffusion Policy decays it): then going on
+    from a finished run of N steps to 3N trains as a run of 3N steps does."""
     from lerobot.policies.factory import make_policy_config
 
     return make_policy_config(policy).get_scheduler_preset() is None
@@ -299,38 +296,36 @@ class Experiment:
         for row in BASELINE_ROWS:
             if row not in self.args.rows:
                 continue
-            longer = self.longer_run_holding(row)
-            if longer is not None:
-                print(f"[reproduce] 7. {ROWS[row]}: the checkpoint {ROWS[longer]} writes at this row's steps")
-                continue
             steps = self.baseline_steps(row)
             if steps is None:  # dry run: the probe has not run
                 print(f"[reproduce] 7. train {ROWS[row]}: {BASELINE_CHECKPOINTS} checkpoints, steps from the probe")
                 continue
-            # A longer run saves at every multiple of its one-budget row's steps, so that it holds that row's model.
+            if budget_multiple(row) > 1:
+                self.continue_one_budget_run(row)
+            # A longer run saves at every multiple of its one-budget row's steps: the first is that row's model.
             save_freq = steps // budget_multiple(row) if budget_multiple(row) > 1 else steps / BASELINE_CHECKPOINTS
             self.train(
                 row, f"7. train {ROWS[row]}", None, steps, *self.baseline_flags(row, steps),
                 f"--save_freq={math.ceil(save_freq)}", f"--log_freq={min(50, steps)}",
             )  # fmt: skip
 
-    def longer_run_holding(self, row: str) -> str | None:
-        """The longer-budget row asked for beside `row` whose run holds `row`'s model, or None: with a constant
-        learning rate one run of 3x the steps gives both rows, so `row` is not trained on its own."""
-        longer = f"{row}_3x"
-        if longer not in self.args.rows or not learning_rate_is_constant(baseline_policy(row)):
-            return None
-        return longer
-
-    def policy_checkpoint(self, row: str) -> Path:
-        """The checkpoint that a row's evaluation and latency read."""
-        longer = self.longer_run_holding(row) if row in BASELINE_ROWS else None
-        if longer is None:
-            return self.layout.checkpoint(row)
-        steps = self.baseline_steps(row)
-        if steps is None:  # dry run: the probe has not run
-            return self.layout.train_dir(longer) / "checkpoints" / f"<{row}'s steps>" / "pretrained_model"
-        return checkpoint_at(self.layout.train_dir(longer), steps, steps * budget_multiple(longer))
+    def continue_one_budget_run(self, row: str) -> None:
+        """A longer run of a policy whose learning rate is constant (ACT) goes on from its one-budget row's finished
+        run instead of training those steps again: lerobot-train resumes from a copy of that run's last checkpoint.
+        Diffusion Policy's learning rate decays to the end of its run, so its longer run starts afresh."""
+        base = one_budget_row(row)
+        source = final_checkpoint(self.layout.train_dir(base), self.baseline_steps(base)).parent
+        output = self.layout.train_dir(row)
+        if output.exists() or not source.exists() or not learning_rate_is_constant(baseline_policy(row)):
+            return
+        if self.dry_run:
+            print(f"[reproduce] 7. {ROWS[row]}: continues from {source}")
+            return
+        checkpoints = output / "checkpoints"
+        shutil.copytree(source, checkpoints / source.name)
+        (checkpoints / "last").symlink_to(source.name)  # where lerobot-train resumes (train_command)
+        plan = read_json(self.layout.baseline_plan(row))
+        write_plan(self.layout.baseline_plan(row), {**plan, "continued_from": str(source)})
 
     def baseline_flags(self, row: str, steps: int) -> list[str]:
         if row in INSTRUCTED_BASELINE_ROWS:
@@ -432,7 +427,7 @@ class Experiment:
             out = self.layout.latency(row)
             self.run(f"latency_{row}", f"8. select_action latency, {ROWS[row]}", out, [
                 str(BIN / "slotwm-quality"), "latency",
-                f"--policy={self.policy_checkpoint(row)}", "--rounds=1", f"--calls-per-round={self.args.latency_calls}",
+                f"--policy={self.layout.checkpoint(row)}", "--rounds=1", f"--calls-per-round={self.args.latency_calls}",
                 f"--out={out}",
             ])  # fmt: skip
 
@@ -447,7 +442,7 @@ class Experiment:
                 else:
                     inputs = [] if row in BASELINE_ROWS else object_locations_env_flags(args.savi_flag)
                 command = eval_command(
-                    self.policy_checkpoint(row), out, args.episodes, args.eval_batch_size,
+                    self.layout.checkpoint(row), out, args.episodes, args.eval_batch_size,
                     *COLUMNS[column].env_flags(), f"--env.episode_length={args.episode_length}", f"--seed={args.seed}",
                     *inputs, async_envs=args.async_envs,
                 )  # fmt: skip
