@@ -321,11 +321,13 @@ class Experiment:
         if self.dry_run:
             print(f"[reproduce] 7. {ROWS[row]}: continues from {source}")
             return
-        checkpoints = output / "checkpoints"
-        shutil.copytree(source, checkpoints / source.name)
-        (checkpoints / "last").symlink_to(source.name)  # where lerobot-train resumes (train_command)
         plan = read_json(self.layout.baseline_plan(row))
         write_plan(self.layout.baseline_plan(row), {**plan, "continued_from": str(source)})
+        partial = output.with_name(f"{output.name}.partial")  # renamed once whole: an interrupted copy is redone
+        shutil.rmtree(partial, ignore_errors=True)
+        shutil.copytree(source, partial / "checkpoints" / source.name)
+        (partial / "checkpoints" / "last").symlink_to(source.name)  # where lerobot-train resumes (train_command)
+        partial.rename(output)
 
     def baseline_flags(self, row: str, steps: int) -> list[str]:
         if row in INSTRUCTED_BASELINE_ROWS:
