@@ -32,7 +32,7 @@ from lerobot_slotwm.checkpoints import (
 )
 from lerobot_slotwm.configuration_slotwm import STAGES, SlotWMConfig
 from lerobot_slotwm.nn.action_decoder import ActionDecoder, behaviour_cloning_loss
-from lerobot_slotwm.nn.lslotformer import LSlotFormer, slot_loss
+from lerobot_slotwm.nn.lslotformer import LSlotFormer, make_histories_static, slot_loss
 from lerobot_slotwm.nn.pixels import frames_from_uint8, to_savi_range
 from lerobot_slotwm.nn.savi import SAVi, SAViState
 from lerobot_slotwm.nn.text_encoder import FrozenTextEncoder
@@ -47,6 +47,8 @@ _loading_pretrained = contextvars.ContextVar("slotwm_loading_pretrained", defaul
 SAVI_TRAINING_FIELDS = (
     "clip_len", "saturation_loss_weight", "foreground_loss_weight", "tracking_width", "first_slots_from_pixels",
 )  # fmt: skip
+# The same for the world model: how its training windows were made.
+WORLD_MODEL_TRAINING_FIELDS = ("static_history_fraction",)
 # How far (relative to the slots' largest magnitude) a stored rollout may be from a live one: batching changes the
 # float rounding, another world model changes far more.
 IMAGINED_TOLERANCE = 1e-4
@@ -145,15 +147,16 @@ class SlotWMPolicy(PreTrainedPolicy):
                 f"--policy.init_from={init_from} is a stage {previous.stage!r} checkpoint, which has no trained "
                 f"{needed[-1]}; --policy.stage={self.config.stage} needs the checkpoint of stage {needed[-1]!r}"
             )
+        training_fields = {"savi": SAVI_TRAINING_FIELDS, "world_model": WORLD_MODEL_TRAINING_FIELDS}
         if not fine_tune:
-            for name in SAVI_TRAINING_FIELDS:
-                setattr(self.config.savi, name, getattr(previous.savi, name))
+            for sub in needed:
+                for name in training_fields.get(sub, ()):
+                    setattr(getattr(self.config, sub), name, getattr(getattr(previous, sub), name))
         mismatches = [
             f"--policy.{sub}.{name}={value!r} (checkpoint) vs {getattr(getattr(self.config, sub), name)!r} (here)"
             for sub in needed
             for name, value in vars(getattr(previous, sub)).items()
-            if getattr(getattr(self.config, sub), name) != value
-            and not (sub == "savi" and name in SAVI_TRAINING_FIELDS)
+            if getattr(getattr(self.config, sub), name) != value and name not in training_fields.get(sub, ())
         ]
         if "world_model" in needed and previous.text_encoder != self.config.text_encoder:
             mismatches.append(
@@ -222,6 +225,7 @@ class SlotWMPolicy(PreTrainedPolicy):
         slots = batch[self.config.slots_key]  # (B, history + rollout, K, D)
         history_len = self.config.world_model.history
         history, future = slots[:, :history_len], slots[:, history_len:]
+        history = make_histories_static(history, self.config.world_model.static_history_fraction)
         predicted = self._imagine(history, batch["task"], future.shape[1])
         per_frame = slot_loss(predicted, future)  # (B, L)
         is_pad = batch.get(f"{self.config.slots_key}_is_pad")

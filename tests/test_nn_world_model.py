@@ -273,3 +273,17 @@ def test_rollout_under_instructions_reads_the_text_as_the_model_was_trained_to(t
             assert torch.equal(rolled, model.rollout(history, states, None, padding))
         else:
             assert torch.equal(rolled, model.rollout(history, encoder.encode(instructions)))
+
+
+def test_static_histories_repeat_the_newest_frame_in_the_chosen_fraction_of_windows():
+    from lerobot_slotwm.nn.lslotformer import make_histories_static
+
+    history = torch.randn(400, 3, 2, 4)
+    assert make_histories_static(history, 0.0) is history
+    assert torch.equal(make_histories_static(history, 1.0), history[:, -1:].expand_as(history))
+    mixed = make_histories_static(history, 0.25, torch.Generator().manual_seed(0))
+    static = (mixed == history[:, -1:]).all(dim=(1, 2, 3))
+    assert 0.15 < static.float().mean() < 0.35
+    assert torch.equal(mixed[~static], history[~static])  # the others are untouched
+    with pytest.raises(ValueError, match=r"static_history_fraction must be in \[0, 1\], got 1.5"):
+        WorldModelConfig(static_history_fraction=1.5).validate()

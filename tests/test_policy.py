@@ -494,6 +494,23 @@ def test_a_policy_whose_savi_finds_the_objects_in_the_pixels_reads_no_simulator_
     assert action.shape == (1, 2) and torch.isfinite(action).all()
 
 
+def test_a_world_model_trained_on_static_histories_trains_and_its_decoder_stage_says_so(stage_checkpoints, tmp_path):
+    root, _, _ = stage_checkpoints
+    tiny_t5 = SlotWMPolicy.from_pretrained(root / "world_model").config.text_encoder
+    config = make_config("world_model", tiny_t5, init_from=root / "savi")
+    config.world_model.static_history_fraction = 1.0
+    world_model = SlotWMPolicy(config)
+    batch = slots_batch(HISTORY + ROLLOUT)
+    still = {**batch, "observation.slots": batch["observation.slots"].clone()}
+    still["observation.slots"][:, : HISTORY - 1] = torch.randn(
+        2, HISTORY - 1, SLOTS, SLOT_DIM
+    )  # only the newest counts
+    assert torch.equal(world_model.forward(batch)[0], world_model.forward(still)[0])
+    world_model.save_pretrained(tmp_path / "world_model")
+    decoder = SlotWMPolicy(make_config("action_decoder", tiny_t5, init_from=tmp_path / "world_model"))
+    assert decoder.config.world_model.static_history_fraction == 1.0  # taken from the checkpoint, no mismatch
+
+
 def test_a_static_slot_background_is_read_from_its_png_and_kept_by_the_checkpoints(tmp_path, tiny_t5):
     savi_config = tiny_savi(num_conditioned_slots=SLOTS - 1, static_learned_slots=True, static_slot_background=True)
     config = make_config("savi", tiny_t5, savi=savi_config)

@@ -49,6 +49,10 @@ class WorldModelConfig:
     # pooled vector (B, Dt), the paper's sentence embedding. Same weights either way; a model reads the text
     # the way it was trained to.
     text_tokens: bool = False
+    # Training only, not in the paper, off by default: this fraction of the training windows has its history replaced
+    # by its newest frame repeated, as the policy's history is at an episode's start. From a still history the
+    # motion of the future can come only from the instruction, not from extrapolating the past.
+    static_history_fraction: float = 0.0
 
     def validate(self) -> None:
         """The options' checks; SlotWMConfig.validate runs them too, where lerobot-train reports errors."""
@@ -59,6 +63,10 @@ class WorldModelConfig:
             raise ValueError(f"WorldModelConfig.d_model={self.d_model} must be divisible by num_heads={self.num_heads}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"WorldModelConfig.dropout must be in [0, 1), got {self.dropout}")
+        if not 0.0 <= self.static_history_fraction <= 1.0:
+            raise ValueError(
+                f"WorldModelConfig.static_history_fraction must be in [0, 1], got {self.static_history_fraction}"
+            )
 
 
 def temporal_position_encoding(num_frames: int, dim: int, device=None) -> Tensor:
@@ -69,6 +77,15 @@ def temporal_position_encoding(num_frames: int, dim: int, device=None) -> Tensor
     encoding[:, 0::2] = torch.sin(positions * frequencies)
     encoding[:, 1::2] = torch.cos(positions * frequencies[: dim // 2])
     return encoding
+
+
+def make_histories_static(history: Tensor, fraction: float, generator: torch.Generator | None = None) -> Tensor:
+    """History windows (B, T, K, D) -> the same with a random `fraction` of them (each window with that probability)
+    replaced by their newest frame repeated over T (WorldModelConfig.static_history_fraction)."""
+    if fraction == 0:
+        return history
+    static = torch.rand(history.shape[0], generator=generator, device=history.device) < fraction
+    return torch.where(static[:, None, None, None], history[:, -1:].expand_as(history), history)
 
 
 def slot_loss(predicted: Tensor, target: Tensor) -> Tensor:
