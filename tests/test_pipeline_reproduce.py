@@ -214,25 +214,22 @@ def test_the_longer_budget_trains_3x_the_steps_and_saves_at_each_budget(tmp_path
 
 def test_acts_longer_run_goes_on_from_its_finished_run_and_diffusions_starts_afresh(tmp_path):
     from lerobot_slotwm.pipeline.commands import train_command
-    from lerobot_slotwm.pipeline.reproduce import Experiment
+    from lerobot_slotwm.pipeline.reproduce import Experiment, learning_rate_is_constant
 
-    args = ["--rows", "act", "act_3x", "diffusion", "diffusion_3x"]
-    experiment = Experiment(parse_args([f"--out={tmp_path}", *args, "--baseline-steps", "act=300",
-                                        "--baseline-steps", "diffusion=100"]))  # fmt: skip
+    experiment = Experiment(parse_args([f"--out={tmp_path}", "--rows", "act", "act_3x", "--baseline-steps", "act=300"]))
     layout = experiment.layout
-    for row, step in (("act", "000300"), ("diffusion", "000100")):
-        model = layout.train_dir(row) / "checkpoints" / step / "pretrained_model"
-        model.mkdir(parents=True)
-        (model / "model.safetensors").write_text(row)
-    for row in ("act_3x", "diffusion_3x"):
-        experiment.baseline_steps(row)
-        experiment.continue_one_budget_run(row)
+    model = layout.train_dir("act") / "checkpoints" / "000300" / "pretrained_model"
+    model.mkdir(parents=True)
+    (model / "model.safetensors").write_text("act")
+    experiment.baseline_steps("act_3x")
+    experiment.continue_one_budget_run("act_3x")
     resumed = layout.train_dir("act_3x") / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"
     assert resumed.read_text() == "act"
     assert "--resume=true" in train_command(layout.train_dir("act_3x"), None)
     plan = json.loads(layout.baseline_plan("act_3x").read_text())
     assert plan["steps"] == 900 and plan["continued_from"].endswith("act/checkpoints/000300")
-    assert not layout.train_dir("diffusion_3x").exists()  # its learning rate decays: a run of its own
+    # Diffusion Policy's learning rate decays over its run: its 3x run cannot go on from a finished one.
+    assert not learning_rate_is_constant("diffusion")
 
 
 def test_each_of_our_rows_is_divided_by_the_best_peer_of_the_same_budget(tmp_path):

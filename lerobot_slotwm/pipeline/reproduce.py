@@ -601,7 +601,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     args.baseline_steps = parse_baseline_steps(parser, args.baseline_steps)
     if args.baseline_minutes is not None and args.baseline_minutes <= 0:
         parser.error(f"--baseline-minutes must be positive, got {args.baseline_minutes}")
-    if any(baseline_policy(row) == "diffusion" for row in args.rows) and importlib.util.find_spec("diffusers") is None:
+    diffusion_rows = [row for row in args.rows if baseline_policy(row) == "diffusion"]
+    if diffusion_rows and not args.dry_run and importlib.util.find_spec("diffusers") is None:  # a plan needs none
         parser.error(
             "--rows diffusion / diffusion_blind need the diffusers package, which LeRobot's Diffusion Policy imports: "
             "pip install -e '.[bench]' (make reproduce installs it)"
