@@ -37,6 +37,9 @@ from lerobot_slotwm.sim.tasks import FAMILIES
 LEROBOT_OBSERVATION_KEYS = ("pixels", "agent_pos")
 OBJECT_LOCATIONS = "object_locations"
 OBJECT_LOCATIONS_FEATURE = f"{OBS_STR}.{OBJECT_LOCATIONS}"
+# LeRobot's policies whose models read only observation.state, observation.environment_state and the images: trained
+# on our demos, their config lists the demos' object locations among its inputs, but nothing reads them.
+STANDARD_INPUT_POLICIES = ("act", "diffusion")
 TEXT_ENCODER_FLAG = "--env.text_encoder"
 
 
@@ -132,10 +135,13 @@ class LanguageTableEnvConfig(EnvConfig):
             self.features[ENV_STATE_KEY] = PolicyFeature(type=FeatureType.ENV, shape=(dim,))
             self.features_map[ENV_STATE_KEY] = OBS_ENV_STATE
 
-    def check_policy_inputs(self, policy_input_features: dict[str, PolicyFeature]) -> None:
+    def check_policy_inputs(self, policy_input_features: dict[str, PolicyFeature], policy_type: str = "") -> None:
         """Refuse a policy whose `observation.environment_state` or `observation.object_locations` this env does not
         give it, or not at its length (the policy would otherwise fail at its first step with a bare shape error)."""
-        if OBJECT_LOCATIONS_FEATURE in policy_input_features and not self.object_locations:
+        reads_locations = (
+            policy_type not in STANDARD_INPUT_POLICIES and OBJECT_LOCATIONS_FEATURE in policy_input_features
+        )
+        if reads_locations and not self.object_locations:
             raise ValueError(
                 f"The policy reads {OBJECT_LOCATIONS_FEATURE} (simulator state: where the blocks and the pusher are); "
                 "pass --env.object_locations=true to evaluate it in our simulator (no real robot gives it)"
@@ -164,7 +170,8 @@ class LanguageTableEnvConfig(EnvConfig):
 
         policy_path = parser.get_path_arg("policy")
         if policy_path:
-            self.check_policy_inputs(PreTrainedConfig.from_pretrained(policy_path).input_features)
+            policy = PreTrainedConfig.from_pretrained(policy_path)
+            self.check_policy_inputs(policy.input_features, policy.type)
         return super().get_env_processors()
 
     @property

@@ -83,6 +83,11 @@ def test_a_policy_that_reads_object_locations_needs_the_env_flag_and_gets_them_f
         LanguageTableEnvConfig().check_policy_inputs(wanted)
     config = LanguageTableEnvConfig(object_locations=True, observation_height=32, observation_width=32)
     config.check_policy_inputs(wanted)
+    # ACT and Diffusion Policy trained on our demos list them among their inputs but never read them.
+    for lerobot_policy in ("act", "diffusion"):
+        LanguageTableEnvConfig().check_policy_inputs(wanted, lerobot_policy)
+    with pytest.raises(ValueError, match="--env.object_locations=true"):
+        LanguageTableEnvConfig().check_policy_inputs(wanted, "slotwm")
     for asked, env_config in (
         (False, LanguageTableEnvConfig(observation_height=32, observation_width=32)),
         (True, config),
