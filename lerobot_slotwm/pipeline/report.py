@@ -38,27 +38,28 @@ SLOTWM_ROWS = ("ours", "no_world_model", "future_1", "future_5")
 # LeRobot's policies, unchanged. Those that read the instruction get its frozen embedding as
 # observation.environment_state (`slotwm-data collect --instruction-state`, `--env.instruction_state=true`); the
 # blind ones see only the frames and the robot state, so with four blocks on the board they can only guess the goal.
-# The "_3x" rows train for LONGER_BUDGET times their row's steps: whether the peers are still learning.
+# The rows named with LONGER_SUFFIX train for LONGER_BUDGET times their row's steps: whether the peers still learn.
 BASELINE_ROWS = ("diffusion", "act", "diffusion_3x", "act_3x", "diffusion_blind", "act_blind")
 INSTRUCTED_BASELINE_ROWS = ("diffusion", "act", "diffusion_3x", "act_3x")
 EQUAL_BUDGET_PEERS = ("diffusion", "act")  # trained for the wall time of our training: what ours is compared with
 LONGER_BUDGET = 3
+LONGER_SUFFIX = f"_{LONGER_BUDGET}x"
 DEFAULT_ROWS = tuple(row for row in ROWS if row in SLOTWM_ROWS or row in INSTRUCTED_BASELINE_ROWS)
 
 
 def baseline_policy(row: str) -> str:
     """The LeRobot policy type of a baseline row."""
-    return row.removesuffix("_blind").removesuffix("_3x")
+    return one_budget_row(row.removesuffix("_blind"))
 
 
 def budget_multiple(row: str) -> int:
     """How many times its one-budget row's steps a baseline row trains for."""
-    return LONGER_BUDGET if row.endswith("_3x") else 1
+    return LONGER_BUDGET if row.endswith(LONGER_SUFFIX) else 1
 
 
 def one_budget_row(row: str) -> str:
     """The row whose steps a longer-budget row multiplies ("act_3x" -> "act")."""
-    return row.removesuffix("_3x")
+    return row.removesuffix(LONGER_SUFFIX)
 
 
 @dataclass(frozen=True)
@@ -249,14 +250,19 @@ def ratio_table(layout: Layout) -> list[str]:
         "| | " + " | ".join(column.label for column in COLUMNS.values()) + " |",
         "|---|" + "---|" * len(COLUMNS),
     ]
+    peers_by_column = {
+        column: {
+            peer: result for peer in EQUAL_BUDGET_PEERS if (result := cell_result(layout, peer, column)) is not None
+        }
+        for column in COLUMNS
+    }
     for row in SLOTWM_ROWS:
-        if all(cell_result(layout, row, column) is None for column in COLUMNS):
+        ours_by_column = {column: cell_result(layout, row, column) for column in COLUMNS}
+        if all(ours is None for ours in ours_by_column.values()):
             continue
         cells = []
-        for column in COLUMNS:
-            ours = cell_result(layout, row, column)
-            peers = {peer: cell_result(layout, peer, column) for peer in EQUAL_BUDGET_PEERS}
-            peers = {peer: result for peer, result in peers.items() if result is not None}
+        for column, ours in ours_by_column.items():
+            peers = peers_by_column[column]
             if ours is None or not peers:
                 cells.append("not run")
                 continue

@@ -604,7 +604,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     diffusion_rows = [row for row in args.rows if baseline_policy(row) == "diffusion"]
     if diffusion_rows and not args.dry_run and importlib.util.find_spec("diffusers") is None:  # a plan needs none
         parser.error(
-            "--rows diffusion / diffusion_blind need the diffusers package, which LeRobot's Diffusion Policy imports: "
+            f"--rows {' '.join(diffusion_rows)} need the diffusers package, which LeRobot's Diffusion Policy imports: "
             "pip install -e '.[bench]' (make reproduce installs it)"
         )
     return args
@@ -612,9 +612,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def parse_baseline_steps(parser: argparse.ArgumentParser, values: list[str]) -> dict[str, int]:
     steps = {}
+    rows = [row for row in BASELINE_ROWS if budget_multiple(row) == 1]  # a longer row's steps follow from these
     for value in values:
         row, _, count = value.partition("=")
-        rows = [row for row in BASELINE_ROWS if budget_multiple(row) == 1]  # a longer row's steps follow from these
         if row not in rows or not count.isdigit() or int(count) < 1:
             parser.error(f"--baseline-steps takes ROW=STEPS with ROW in {rows} and STEPS >= 1, got {value!r}")
         steps[row] = int(count)
