@@ -40,15 +40,19 @@ from lerobot_slotwm.nn.text_encoder import FrozenTextEncoder
 # True while `from_pretrained` builds the policy: the weights then come from the checkpoint, not from init_from.
 _loading_pretrained = contextvars.ContextVar("slotwm_loading_pretrained", default=False)
 
-# SAVi fields that shape no weight (the clips it saw, its loss, its tracking prior's width, where its first slots
-# start): a fine-tune may change
-# them, and a later stage takes them from its init_from checkpoint, so its configs need not repeat them and its
-# saved config says how SAVi trained.
-SAVI_TRAINING_FIELDS = (
-    "clip_len", "saturation_loss_weight", "foreground_loss_weight", "tracking_width", "first_slots_from_pixels",
-)  # fmt: skip
-# The same for the world model: how its training windows were made.
-WORLD_MODEL_TRAINING_FIELDS = ("static_history_fraction",)
+# Per stage, the fields that shape no weight: SAVi's clips, losses, tracking prior's width and where its first slots
+# start; how the world model's training windows were made. A fine-tune may change them, and a later stage takes them
+# from its init_from checkpoint, so its configs need not repeat them and its saved config says how each stage trained.
+TRAINING_FIELDS = {
+    "savi": (
+        "clip_len",
+        "saturation_loss_weight",
+        "foreground_loss_weight",
+        "tracking_width",
+        "first_slots_from_pixels",
+    ),
+    "world_model": ("static_history_fraction",),
+}
 # How far (relative to the slots' largest magnitude) a stored rollout may be from a live one: batching changes the
 # float rounding, another world model changes far more.
 IMAGINED_TOLERANCE = 1e-4
@@ -147,16 +151,15 @@ class SlotWMPolicy(PreTrainedPolicy):
                 f"--policy.init_from={init_from} is a stage {previous.stage!r} checkpoint, which has no trained "
                 f"{needed[-1]}; --policy.stage={self.config.stage} needs the checkpoint of stage {needed[-1]!r}"
             )
-        training_fields = {"savi": SAVI_TRAINING_FIELDS, "world_model": WORLD_MODEL_TRAINING_FIELDS}
         if not fine_tune:
             for sub in needed:
-                for name in training_fields.get(sub, ()):
+                for name in TRAINING_FIELDS.get(sub, ()):
                     setattr(getattr(self.config, sub), name, getattr(getattr(previous, sub), name))
         mismatches = [
             f"--policy.{sub}.{name}={value!r} (checkpoint) vs {getattr(getattr(self.config, sub), name)!r} (here)"
             for sub in needed
             for name, value in vars(getattr(previous, sub)).items()
-            if getattr(getattr(self.config, sub), name) != value and name not in training_fields.get(sub, ())
+            if getattr(getattr(self.config, sub), name) != value and name not in TRAINING_FIELDS.get(sub, ())
         ]
         if "world_model" in needed and previous.text_encoder != self.config.text_encoder:
             mismatches.append(

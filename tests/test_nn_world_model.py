@@ -1,7 +1,13 @@
 import pytest
 import torch
 
-from lerobot_slotwm.nn.lslotformer import LSlotFormer, WorldModelConfig, slot_loss, temporal_position_encoding
+from lerobot_slotwm.nn.lslotformer import (
+    LSlotFormer,
+    WorldModelConfig,
+    make_histories_static,
+    slot_loss,
+    temporal_position_encoding,
+)
 
 SLOT_DIM, TEXT_DIM = 16, 8
 
@@ -276,8 +282,6 @@ def test_rollout_under_instructions_reads_the_text_as_the_model_was_trained_to(t
 
 
 def test_static_histories_repeat_the_newest_frame_in_the_chosen_fraction_of_windows():
-    from lerobot_slotwm.nn.lslotformer import make_histories_static
-
     history = torch.randn(400, 3, 2, 4)
     assert make_histories_static(history, 0.0) is history
     assert torch.equal(make_histories_static(history, 1.0), history[:, -1:].expand_as(history))
