@@ -26,75 +26,28 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse
-import importlib.util
 import json
 import tempfile
 from pathlib import Path
 
-from fresh_policies import (
-    BASELINES,
-    PRESETS,
-    baseline,
-    preset_sizes,
-    set_threads,
-    slotwm_decoders,
-    text_encoder_for,
-)
+from fresh_policies import add_candidate_arguments, candidates, check_candidate_arguments, set_threads
 from lerobot.utils.import_utils import register_third_party_plugins
 
-from lerobot_slotwm.quality.latency import EvalPolicy, measure, print_table
-
-FRESH = tuple(f"slotwm-{preset}" for preset in PRESETS) + BASELINES
-
-
-def fresh_candidates(names: list[str], num_futures: list[int], paper_text_encoder, workdir: Path, image_size: int):
-    """(name, EvalPolicy) of every --fresh policy; the baselines at `image_size` (the first slotwm's, else 64)."""
-    callers = []
-    for name in names:
-        if name in BASELINES:
-            callers.append((f"{name} (untrained)", EvalPolicy.untrained(baseline(name, image_size))))
-            continue
-        preset = name.removeprefix("slotwm-")
-        sizes = preset_sizes(preset)
-        text_encoder = text_encoder_for(preset, sizes, workdir / preset, paper_text_encoder)
-        decoders = slotwm_decoders(
-            sizes, text_encoder, workdir / preset, num_futures or [sizes.action_decoder.num_future]
-        )
-        for num_future, policy in decoders.items():
-            steps = f"{num_future} future step{'' if num_future == 1 else 's'}"
-            callers.append((f"{name}, {steps} (untrained)", EvalPolicy.untrained(policy)))
-    return callers
+from lerobot_slotwm.quality.latency import measure, print_table
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--policy", type=Path, action="append", default=[], help="a trained pretrained_model folder")
-    parser.add_argument("--fresh", nargs="+", default=[], choices=FRESH, help="randomly initialised policies")
-    parser.add_argument(
-        "--num-future", type=int, nargs="+", default=[],
-        help="--fresh slotwm: one decoder per number of future steps (default: the config's)",
-    )  # fmt: skip
+    add_candidate_arguments(parser)
     parser.add_argument("--rounds", type=int, default=5, help="timed rounds per candidate, after one warm-up round")
     parser.add_argument("--calls-per-round", type=int, default=8, help="calls per round, rounded up to whole chunks")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--seed", type=int, default=0, help="seed of the episode whose first observation is used")
-    parser.add_argument("--paper-text-encoder", help="--fresh slotwm-paper: a local T5-base folder (default: random)")
     parser.add_argument("--out", type=Path, help="write every candidate's summary and samples to this JSON file")
     args = parser.parse_args(argv)
-    if not args.policy and not args.fresh:
-        parser.error("give --policy (one or more) and/or --fresh")
-    for path in args.policy:
-        if not (path / "config.json").exists():
-            parser.error(f"--policy {path} has no config.json: pass a .../pretrained_model folder")
-    for flag in ("rounds", "calls_per_round", "threads"):
+    check_candidate_arguments(parser, args)
+    for flag in ("rounds", "calls_per_round"):
         if getattr(args, flag) < 1:
             parser.error(f"--{flag.replace('_', '-')} must be at least 1, got {getattr(args, flag)}")
-    if any(value < 0 for value in args.num_future):
-        parser.error(f"--num-future takes numbers >= 0, got {args.num_future}")
-    if "diffusion" in args.fresh and importlib.util.find_spec("diffusers") is None:
-        parser.error(
-            "--fresh diffusion needs the diffusers package (LeRobot's Diffusion Policy): pip install -e '.[bench]'"
-        )
     return args
 
 
@@ -103,11 +56,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{set_threads(args.threads)}, OMP_WAIT_POLICY={os.environ['OMP_WAIT_POLICY']}", flush=True)
     register_third_party_plugins()  # the slotwm policy type, as a lerobot command registers it
     with tempfile.TemporaryDirectory(prefix="slotwm_latency_") as tmp:
-        callers = [(str(path), EvalPolicy.from_pretrained(path)) for path in args.policy]
-        slotwm_presets = [name for name in args.fresh if name.startswith("slotwm-")]
-        image_size = preset_sizes(slotwm_presets[0].removeprefix("slotwm-")).savi.image_size if slotwm_presets else 64
-        callers += fresh_candidates(args.fresh, args.num_future, args.paper_text_encoder, Path(tmp), image_size)
-        summaries = measure(callers, args.rounds, args.calls_per_round, args.seed)
+        summaries = measure(candidates(args, Path(tmp)), args.rounds, args.calls_per_round, args.seed)
     print_table(summaries)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

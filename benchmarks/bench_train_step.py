@@ -55,6 +55,7 @@ from fresh_policies import (
     text_encoder_for,
     with_num_future,
 )
+from lerobot.utils.constants import OBS_ENV_STATE
 
 from lerobot_slotwm.configuration_slotwm import STAGES
 from lerobot_slotwm.quality.latency import Stopwatch
@@ -81,20 +82,15 @@ def slotwm_batch(policy, batch_size: int) -> dict:
 
 
 def baseline_batch(policy, batch_size: int, image_size: int) -> dict:
-    """A training window of DP (n_obs_steps frames, horizon actions) or ACT (one frame, chunk_size actions)."""
+    """A training window of DP (n_obs_steps frames, horizon actions) or ACT (one frame, chunk_size actions), with
+    the instruction's embedding that Table 1's peers read."""
     config = policy.config
-    state_dim = config.robot_state_feature.shape[0]
-    if config.type == "diffusion":
-        frames, actions = config.n_obs_steps, config.horizon
-        images = torch.rand(batch_size, frames, 3, image_size, image_size)
-        state = torch.rand(batch_size, frames, state_dim)
-    else:
-        actions = config.chunk_size
-        images = torch.rand(batch_size, 3, image_size, image_size)
-        state = torch.rand(batch_size, state_dim)
+    frames = (config.n_obs_steps,) if config.type == "diffusion" else ()
+    actions = config.horizon if config.type == "diffusion" else config.chunk_size
     return {
-        IMAGE_KEY: images,
-        STATE_KEY: state,
+        IMAGE_KEY: torch.rand(batch_size, *frames, 3, image_size, image_size),
+        STATE_KEY: torch.rand(batch_size, *frames, config.robot_state_feature.shape[0]),
+        OBS_ENV_STATE: torch.randn(batch_size, *frames, config.env_state_feature.shape[0]),
         "action": torch.randn(batch_size, actions, ACTION_DIM),
         "action_is_pad": torch.zeros(batch_size, actions, dtype=torch.bool),
     }

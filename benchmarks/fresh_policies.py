@@ -4,10 +4,12 @@
   checkpoint (`--policy.init_from`), as lerobot-train builds them. The paper's T5-base cannot be downloaded here, so
   "paper" gets a randomly initialised encoder of T5-base's widths and depth unless a local folder is given.
 - LeRobot's ACT and Diffusion Policy with the flags Table 1 trains them with (`make reproduce`: no pretrained
-  backbone, DP with 10 DDIM steps), their features those of our env (the demos' keys).
+  backbone, DP with 10 DDIM steps), their features those of our env as Table 1 evaluates them (the frame, the robot
+  state and the instruction's embedding as `observation.environment_state`).
 """
 
 import dataclasses
+import importlib.util
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,10 +27,12 @@ from lerobot_slotwm.nn.action_decoder import ActionDecoderConfig
 from lerobot_slotwm.nn.lslotformer import WorldModelConfig
 from lerobot_slotwm.nn.savi import SAViConfig
 from lerobot_slotwm.pipeline.reproduce import BASELINE_FLAGS
+from lerobot_slotwm.quality.latency import EvalPolicy
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 PRESETS = ("cpu", "paper")
 BASELINES = tuple(BASELINE_FLAGS)
+FRESH = tuple(f"slotwm-{preset}" for preset in PRESETS) + BASELINES
 IMAGE_KEY, STATE_KEY, SLOTS_KEY = "observation.images.rgb", "observation.state", "observation.slots"
 OBJECT_LOCATIONS_KEY = "observation.object_locations"
 ACTION_DIM = 2
@@ -152,11 +156,71 @@ class _PolicyFlags:
 
 
 def baseline(name: str, image_size: int):
-    """LeRobot's `name` policy ("act" or "diffusion") with Table 1's flags, features from our env at `image_size`."""
+    """LeRobot's `name` policy ("act" or "diffusion") with Table 1's flags, features from our env at `image_size`,
+    reading the instruction's embedding as Table 1's peers do."""
     flags = [*BASELINE_FLAGS[name], "--policy.device=cpu", "--policy.push_to_hub=false"]
     config = draccus.parse(_PolicyFlags, args=flags).policy
-    env_config = LanguageTableEnvConfig(observation_height=image_size, observation_width=image_size)
+    env_config = LanguageTableEnvConfig(
+        observation_height=image_size, observation_width=image_size, instruction_state=True
+    )
     return make_policy(config, env_cfg=env_config)
+
+
+def fresh_candidates(names: list[str], num_futures: list[int], paper_text_encoder, workdir: Path):
+    """(name, EvalPolicy) of every fresh policy in `names` (see FRESH): slotwm once per number of future steps (the
+    config's where `num_futures` is empty); the baselines at the first slotwm's image size, else 64."""
+    slotwm_presets = [name.removeprefix("slotwm-") for name in names if name.startswith("slotwm-")]
+    image_size = preset_sizes(slotwm_presets[0]).savi.image_size if slotwm_presets else 64
+    callers = []
+    for name in names:
+        if name in BASELINES:
+            callers.append((f"{name} (untrained)", EvalPolicy.untrained(baseline(name, image_size))))
+            continue
+        preset = name.removeprefix("slotwm-")
+        sizes = preset_sizes(preset)
+        text_encoder = text_encoder_for(preset, sizes, workdir / preset, paper_text_encoder)
+        decoders = slotwm_decoders(
+            sizes, text_encoder, workdir / preset, num_futures or [sizes.action_decoder.num_future]
+        )
+        for num_future, policy in decoders.items():
+            steps = f"{num_future} future step{'' if num_future == 1 else 's'}"
+            callers.append((f"{name}, {steps} (untrained)", EvalPolicy.untrained(policy)))
+    return callers
+
+
+def add_candidate_arguments(parser) -> None:
+    """The flags that pick the policies of a benchmark that acts in the env (trained and/or fresh)."""
+    parser.add_argument("--policy", type=Path, action="append", default=[], help="a trained pretrained_model folder")
+    parser.add_argument("--fresh", nargs="+", default=[], choices=FRESH, help="randomly initialised policies")
+    parser.add_argument(
+        "--num-future", type=int, nargs="+", default=[],
+        help="--fresh slotwm: one decoder per number of future steps (default: the config's)",
+    )  # fmt: skip
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--paper-text-encoder", help="--fresh slotwm-paper: a local T5-base folder (default: random)")
+
+
+def check_candidate_arguments(parser, args) -> None:
+    """parser.error() for candidate flags that cannot work, before any model is built."""
+    if not args.policy and not args.fresh:
+        parser.error("give --policy (one or more) and/or --fresh")
+    for path in args.policy:
+        if not (path / "config.json").exists():
+            parser.error(f"--policy {path} has no config.json: pass a .../pretrained_model folder")
+    if args.threads < 1:
+        parser.error(f"--threads must be at least 1, got {args.threads}")
+    if any(value < 0 for value in args.num_future):
+        parser.error(f"--num-future takes numbers >= 0, got {args.num_future}")
+    if "diffusion" in args.fresh and importlib.util.find_spec("diffusers") is None:
+        parser.error(
+            "--fresh diffusion needs the diffusers package (LeRobot's Diffusion Policy): pip install -e '.[bench]'"
+        )
+
+
+def candidates(args, workdir: Path) -> list[tuple[str, EvalPolicy]]:
+    """The trained (--policy) and fresh (--fresh) policies that check_candidate_arguments accepted."""
+    callers = [(str(path), EvalPolicy.from_pretrained(path)) for path in args.policy]
+    return callers + fresh_candidates(args.fresh, args.num_future, args.paper_text_encoder, workdir)
 
 
 def set_threads(threads: int) -> str:
