@@ -24,14 +24,13 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse
 import dataclasses
-import json
 import statistics
 import tempfile
 import time
 from pathlib import Path
 
 import torch
-from fresh_policies import add_candidate_arguments, candidates, check_candidate_arguments, set_threads
+from fresh_policies import add_candidate_arguments, candidates, check_candidate_arguments, set_threads, write_summaries
 from lerobot.envs.factory import make_env
 from lerobot.envs.utils import close_envs
 from lerobot.scripts.lerobot_eval import eval_policy
@@ -144,9 +143,7 @@ def main(argv: list[str] | None = None) -> None:
     summaries = [candidate.summary() for candidate in rounds]
     print_table(summaries)
     if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(summaries, indent=1) + "\n")
-        print(f"wrote {args.out}")
+        write_summaries(args.out, summaries)
 
 
 if __name__ == "__main__":

@@ -26,11 +26,10 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse
-import json
 import tempfile
 from pathlib import Path
 
-from fresh_policies import add_candidate_arguments, candidates, check_candidate_arguments, set_threads
+from fresh_policies import add_candidate_arguments, candidates, check_candidate_arguments, set_threads, write_summaries
 from lerobot.utils.import_utils import register_third_party_plugins
 
 from lerobot_slotwm.quality.latency import measure, print_table
@@ -59,9 +58,7 @@ def main(argv: list[str] | None = None) -> None:
         summaries = measure(candidates(args, Path(tmp)), args.rounds, args.calls_per_round, args.seed)
     print_table(summaries)
     if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(summaries, indent=1) + "\n")
-        print(f"wrote {args.out}")
+        write_summaries(args.out, summaries)
 
 
 if __name__ == "__main__":

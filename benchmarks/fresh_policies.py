@@ -226,3 +226,10 @@ def candidates(args, workdir: Path) -> list[tuple[str, EvalPolicy]]:
 def set_threads(threads: int) -> str:
     torch.set_num_threads(threads)
     return f"torch {torch.__version__}, {torch.get_num_threads()} threads"
+
+
+def write_summaries(path: Path, summaries: list[dict]) -> None:
+    """A benchmark's per-candidate summaries as JSON (--out)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(summaries, indent=1) + "\n")
+    print(f"wrote {path}")
