@@ -476,7 +476,9 @@ def setup_section(layout: Layout, settings: dict) -> list[str]:
         "would make every DP evaluation about 10x longer); its horizon 16 / 8 executed actions are the Diffusion "
         "Policy paper's for 10 Hz Push-T (LeRobot's 64 / 32 would run longer open loop than a whole demo, about "
         "21 steps). ACT predicts 20 actions (2 s, as the ACT paper's 100 at 50 Hz) and executes 10. Otherwise "
-        f"LeRobot's defaults, batch size {settings['baseline_batch_size']}. Neither reads the instruction: with 4 "
+        f"LeRobot's defaults, batch size {settings['baseline_batch_size']}. Both read the instruction as its frozen "
+        "sentence embedding in `observation.environment_state` (the demos collected with `--instruction-state`, "
+        "evaluated with `--env.instruction_state=true`); the chance-level rows read no instruction, and with 4 "
         "blocks, which block to push is only in the instruction, so they can only guess it from the first frames.",
     ]
     return lines
