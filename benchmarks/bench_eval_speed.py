@@ -6,9 +6,9 @@ measured in one run.
         --policy outputs/recipe/train/no_world_model/checkpoints/last/pretrained_model \\
         --policy outputs/recipe/train/act/checkpoints/last/pretrained_model
 
-Each candidate (as in bench_policy_latency.py: trained checkpoints or fresh policies) gets its own batch of envs, as
-lerobot-eval builds them (block2block, 4 blocks, the policy's image size and inputs, `--batch-size` envs, async), and
-each round runs lerobot-eval's `eval_policy` on one batch of episodes from the same seeds. The candidates take turns,
+Each candidate (as in bench_policy_latency.py: trained checkpoints or fresh policies), in each round, gets a batch of
+envs as lerobot-eval builds them (block2block, 4 blocks, the policy's image size and inputs, `--batch-size` envs,
+async) and runs lerobot-eval's `eval_policy` on one batch of episodes from the same seeds. The candidates take turns,
 a round each at a time, so that a shared machine's load falls on all of them alike; env start-up is not timed.
 A vectorised batch lasts until its longest episode ends, so a policy that succeeds early evaluates faster: fresh
 policies never succeed and run every episode to `--episode-length`, which makes their rates the cost of the same
@@ -43,7 +43,7 @@ class CountedSteps:
     """A vector env whose `step` calls are counted: the env steps a round took."""
 
     def __init__(self, env):
-        self.env, self.steps = env, 0
+        self.steps = 0
         self._step = env.step
         env.step = self.step
 
@@ -53,29 +53,33 @@ class CountedSteps:
 
 
 class EvalRound:
-    """One candidate's envs and its rounds of lerobot-eval's `eval_policy`."""
+    """One candidate's rounds of lerobot-eval's `eval_policy`, each on envs of its own, made before the clock starts
+    and closed after it stops: one candidate's env processes alive at a time (ten per candidate at once filled
+    24 GB)."""
 
     def __init__(self, name: str, caller: EvalPolicy, args: argparse.Namespace):
         self.name, self.caller, self.episodes, self.seed = name, caller, args.batch_size, args.seed
-        env_config = dataclasses.replace(caller.env_config, episode_length=args.episode_length)
-        self.envs = make_env(env_config, n_envs=args.batch_size, use_async_envs=args.async_envs)
-        (self.env,) = (env for suite in self.envs.values() for env in suite.values())
-        self.counter = CountedSteps(self.env)
+        self.env_config = dataclasses.replace(caller.env_config, episode_length=args.episode_length)
+        self.async_envs = args.async_envs
         self.samples: list[dict] = []
 
     @torch.no_grad()
     def run(self, timed: bool = True) -> None:
-        caller, steps_before = self.caller, self.counter.steps
-        start = time.perf_counter()
-        info = eval_policy(
-            self.env, caller.policy, caller.env_preprocessor, caller.env_postprocessor, caller.preprocessor,
-            caller.postprocessor, n_episodes=self.episodes, start_seed=self.seed,
-        )  # fmt: skip
-        seconds = time.perf_counter() - start
+        envs = make_env(self.env_config, n_envs=self.episodes, use_async_envs=self.async_envs)
+        try:
+            (env,) = (env for suite in envs.values() for env in suite.values())
+            counter, caller = CountedSteps(env), self.caller
+            start = time.perf_counter()
+            info = eval_policy(
+                env, caller.policy, caller.env_preprocessor, caller.env_postprocessor, caller.preprocessor,
+                caller.postprocessor, n_episodes=self.episodes, start_seed=self.seed,
+            )  # fmt: skip
+            seconds = time.perf_counter() - start
+        finally:
+            close_envs(envs)
         if timed:
             successes = sum(episode["success"] for episode in info["per_episode"])
-            steps = self.counter.steps - steps_before
-            self.samples.append({"seconds": seconds, "vector_steps": steps, "successes": successes})
+            self.samples.append({"seconds": seconds, "vector_steps": counter.steps, "successes": successes})
 
     def summary(self) -> dict:
         seconds = sum(sample["seconds"] for sample in self.samples)
@@ -92,9 +96,6 @@ class EvalRound:
             "successes": sum(sample["successes"] for sample in self.samples),
             "samples": self.samples,
         }
-
-    def close(self) -> None:
-        close_envs(self.envs)
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -132,14 +133,10 @@ def main(argv: list[str] | None = None) -> None:
     register_third_party_plugins()  # the slotwm policy type and our env, as a lerobot command registers them
     with tempfile.TemporaryDirectory(prefix="slotwm_eval_speed_") as tmp:
         rounds = [EvalRound(name, caller, args) for name, caller in candidates(args, Path(tmp))]
-        try:
-            for round_index in range(args.rounds + 1):  # round 0 is the warm-up
-                for candidate in rounds:
-                    candidate.run(timed=round_index > 0)
-                print(f"  round {round_index}/{args.rounds} done", flush=True)
-        finally:
+        for round_index in range(args.rounds + 1):  # round 0 is the warm-up
             for candidate in rounds:
-                candidate.close()
+                candidate.run(timed=round_index > 0)
+            print(f"  round {round_index}/{args.rounds} done", flush=True)
     summaries = [candidate.summary() for candidate in rounds]
     print_table(summaries)
     if args.out:
