@@ -107,12 +107,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--async-envs", action=argparse.BooleanOptionalAction, default=True,
                         help="one process per env, as lerobot-eval --eval.use_async_envs=true")  # fmt: skip
     parser.add_argument("--seed", type=int, default=1000000, help="seed of each round's first episode")
-    parser.add_argument("--out", type=Path, help="write every candidate's summary and samples to this JSON file")
     args = parser.parse_args(argv)
-    check_candidate_arguments(parser, args)
-    for flag in ("rounds", "batch_size", "episode_length"):
-        if getattr(args, flag) < 1:
-            parser.error(f"--{flag.replace('_', '-')} must be at least 1, got {getattr(args, flag)}")
+    check_candidate_arguments(parser, args, counts=("rounds", "batch_size", "episode_length"))
     return args
 
 

@@ -41,12 +41,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--rounds", type=int, default=5, help="timed rounds per candidate, after one warm-up round")
     parser.add_argument("--calls-per-round", type=int, default=8, help="calls per round, rounded up to whole chunks")
     parser.add_argument("--seed", type=int, default=0, help="seed of the episode whose first observation is used")
-    parser.add_argument("--out", type=Path, help="write every candidate's summary and samples to this JSON file")
     args = parser.parse_args(argv)
-    check_candidate_arguments(parser, args)
-    for flag in ("rounds", "calls_per_round"):
-        if getattr(args, flag) < 1:
-            parser.error(f"--{flag.replace('_', '-')} must be at least 1, got {getattr(args, flag)}")
+    check_candidate_arguments(parser, args, counts=("rounds", "calls_per_round"))
     return args
 
 

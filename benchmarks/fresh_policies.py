@@ -198,17 +198,20 @@ def add_candidate_arguments(parser) -> None:
     )  # fmt: skip
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--paper-text-encoder", help="--fresh slotwm-paper: a local T5-base folder (default: random)")
+    parser.add_argument("--out", type=Path, help="write every candidate's summary and samples to this JSON file")
 
 
-def check_candidate_arguments(parser, args) -> None:
-    """parser.error() for candidate flags that cannot work, before any model is built."""
+def check_candidate_arguments(parser, args, counts: tuple[str, ...] = ()) -> None:
+    """parser.error() for candidate flags that cannot work, before any model is built; `counts` names the
+    benchmark's own flags (as argparse dests) that must be at least 1, as --threads must."""
     if not args.policy and not args.fresh:
         parser.error("give --policy (one or more) and/or --fresh")
     for path in args.policy:
         if not (path / "config.json").exists():
             parser.error(f"--policy {path} has no config.json: pass a .../pretrained_model folder")
-    if args.threads < 1:
-        parser.error(f"--threads must be at least 1, got {args.threads}")
+    for flag in ("threads", *counts):
+        if getattr(args, flag) < 1:
+            parser.error(f"--{flag.replace('_', '-')} must be at least 1, got {getattr(args, flag)}")
     if any(value < 0 for value in args.num_future):
         parser.error(f"--num-future takes numbers >= 0, got {args.num_future}")
     if "diffusion" in args.fresh and importlib.util.find_spec("diffusers") is None:
