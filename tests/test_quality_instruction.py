@@ -17,6 +17,7 @@ from lerobot_slotwm.quality.imagination import (
     MIN_BLOCK_MOTION,
     START_KINDS,
     most_moved_block,
+    ratio_interval,
     real_most_moved_block,
     score_instruction_pair,
     summarise_instruction_following,
@@ -116,6 +117,8 @@ def test_instruction_scores_and_accuracies_on_constructed_episodes():
     assert summary["episodes"] == 3
     assert summary["slot_error"] == pytest.approx({"true": 0.3, "counterfactual": 1.68 / 3, "copy_last": 2.4 / 3})
     assert summary["ratio_true_to_counterfactual"] == pytest.approx(0.3 / (1.68 / 3))
+    low, high = summary["ratio_interval_95"]
+    assert 0.25 / 0.64 - 1e-6 <= low < summary["ratio_true_to_counterfactual"] < high <= 1.0 + 1e-6  # episodes extremes
     assert summary["instruction_gain"] == pytest.approx((1.68 / 3 - 0.3) / (2.4 / 3))
     assert summary["motion_change"] == pytest.approx(0.6)
     moved = summary["most_moved_block"]
@@ -200,3 +203,16 @@ def test_world_model_report_refuses_a_negative_moving_start_frame(tmp_path, caps
     assert main([*argv, "--moving-start-frame", "-1"]) == 1
     assert "--moving-start-frame must be >= 0, got -1" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_ratio_interval_narrows_with_episodes_and_vanishes_when_they_agree():
+    rng = np.random.default_rng(1)
+    true, counterfactual = rng.uniform(0.1, 1.0, 400), rng.uniform(0.5, 1.5, 400)
+    few, many = (
+        ratio_interval(list(true[:30]), list(counterfactual[:30])),
+        ratio_interval(list(true), list(counterfactual)),
+    )
+    assert many[1] - many[0] < few[1] - few[0]
+    assert many[0] < true.sum() / counterfactual.sum() < many[1]
+    assert ratio_interval([0.2] * 5, [0.4] * 5) == pytest.approx([0.5, 0.5])
+    assert all(math.isnan(v) for v in ratio_interval([], []))

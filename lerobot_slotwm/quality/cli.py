@@ -137,7 +137,8 @@ def _instruction_following_line(following: dict) -> str:
     for kind in START_KINDS:
         scores = following[kind]
         part = (
-            f"{kind.replace('_', ' ')} {scores['ratio_true_to_counterfactual']:.3f}, gain "
+            f"{kind.replace('_', ' ')} {scores['ratio_true_to_counterfactual']:.3f} "
+            f"(95 % {scores['ratio_interval_95'][0]:.3f}-{scores['ratio_interval_95'][1]:.3f}), gain "
             f"{scores['instruction_gain']:+.3f}, motion change {scores['motion_change']:.1%}"
         )
         if "real_motion_change" in scores:  # the same change in the real future, oracle under either instruction

@@ -19,7 +19,8 @@ two starts, under the episode's instruction and under a counterfactual one (anot
 same scene, pushing another block: episodes.counterfactual_goal): the `static_start`, frame 0 repeated over the
 history as the policy has it when an episode starts, and the `moving_start`, real frames from `moving_start_frame` on.
 Per start: the slot error (slot MSE over the rollout) under each instruction and of copying the last slots; their
-ratio true / counterfactual (1 for a model deaf to the instruction); the instruction gain (counterfactual - true) /
+ratio true / counterfactual (1 for a model deaf to the instruction), with a 95 % bootstrap interval over the
+episodes (`ratio_interval_95`: a few dozen episodes move it by a tenth); the instruction gain (counterfactual - true) /
 copy; and the motion change, how far the two rollouts lie apart relative to how far the true one moves from the last
 slots. Where slots have an identity (a conditioned SAVi: each block slot starts on one block, `slot_objects`) also
 how often the block slot that each rollout moves most is the block that really moves most, and the block that
@@ -344,6 +345,9 @@ def summarise_instruction_following(records: list[dict], identity: bool) -> dict
         "episodes": len(records),
         "slot_error": errors,
         "ratio_true_to_counterfactual": _ratio(errors["true"], errors["counterfactual"]),
+        "ratio_interval_95": ratio_interval(
+            [r["slot_error"]["true"] for r in records], [r["slot_error"]["counterfactual"] for r in records]
+        ),
         "instruction_gain": _ratio(errors["counterfactual"] - errors["true"], errors["copy_last"]),
         "motion_change": _ratio(
             mean(r["instruction_change"] for r in records), mean(r["imagined_motion"] for r in records)
@@ -372,6 +376,16 @@ def summarise_instruction_following(records: list[dict], identity: bool) -> dict
             },
         }
     return summary
+
+
+def ratio_interval(true: list[float], counterfactual: list[float], draws: int = 2000) -> list[float]:
+    """The 2.5th and 97.5th percentiles of sum(true) / sum(counterfactual) over episodes resampled with replacement
+    (a fixed generator, so a report is reproducible); [nan, nan] without episodes."""
+    if not true:
+        return [float("nan"), float("nan")]
+    picks = np.random.default_rng(0).integers(0, len(true), size=(draws, len(true)))
+    ratios = np.asarray(true)[picks].sum(axis=1) / np.asarray(counterfactual)[picks].sum(axis=1)
+    return [float(v) for v in np.percentile(ratios, [2.5, 97.5])]
 
 
 def _ratio(numerator: float, denominator: float) -> float:
