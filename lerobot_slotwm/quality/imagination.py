@@ -340,14 +340,13 @@ def summarise_instruction_following(records: list[dict], identity: bool) -> dict
         values = list(values)
         return float(np.mean(values)) if values else float("nan")
 
-    errors = {name: mean(r["slot_error"][name] for r in records) for name in ("true", "counterfactual", "copy_last")}
+    per_episode = {name: [r["slot_error"][name] for r in records] for name in ("true", "counterfactual", "copy_last")}
+    errors = {name: mean(values) for name, values in per_episode.items()}
     summary = {
         "episodes": len(records),
         "slot_error": errors,
         "ratio_true_to_counterfactual": _ratio(errors["true"], errors["counterfactual"]),
-        "ratio_interval_95": ratio_interval(
-            [r["slot_error"]["true"] for r in records], [r["slot_error"]["counterfactual"] for r in records]
-        ),
+        "ratio_interval_95": ratio_interval(per_episode["true"], per_episode["counterfactual"]),
         "instruction_gain": _ratio(errors["counterfactual"] - errors["true"], errors["copy_last"]),
         "motion_change": _ratio(
             mean(r["instruction_change"] for r in records), mean(r["imagined_motion"] for r in records)
