@@ -110,8 +110,8 @@ def _imagine_episode(
 
     frames = torch.arange(len(slots))
     windows = (frames[:, None] + torch.arange(1 - history, 1)[None]).clamp(min=0)  # (T, history), as LeRobot pads
-    still = torch.as_tensor(from_current, dtype=torch.bool).expand(len(slots))
-    windows = torch.where(still[:, None], frames[:, None], windows)
+    static = torch.as_tensor(from_current, dtype=torch.bool).expand(len(slots))
+    windows = torch.where(static[:, None], frames[:, None], windows)
     out = []
     with torch.no_grad():
         for first in range(0, len(slots), batch_frames):
