@@ -7,9 +7,7 @@ computes it once per frame and stores it as `observation.imagined_slots` ((rollo
 action-decoder stage then reads instead of rolling out (it checks its first batch against a live rollout). The history
 window is the one LeRobot gives the decoder: the last `history` frames, the episode's first frame repeated before its
 start; with `--from-current`, the frame itself repeated (for a decoder trained with
-`--policy.action_decoder.rollout_from_current=true`); with `--static-history-fraction P`, the frame itself repeated
-for a random fraction P of the frames (drawn per episode from `--seed`, so a resumed run draws the same) and the
-window for the rest (for a decoder trained with `--policy.action_decoder.static_history_fraction=P`).
+`--policy.action_decoder.rollout_from_current=true`).
 
 LeRobot reads every `observation.*` key over the stage's history window, so a batch holds the stored rollouts of
 the whole window; the decoder takes the current frame's. The policy does not declare the key as an input, so
@@ -49,8 +47,6 @@ def imagine_dataset(
     resume: bool = False,
     checkpoint_every: int = 100,
     from_current: bool = False,
-    static_history_fraction: float = 0.0,
-    seed: int = 0,
 ) -> int:
     """Write the slots dataset with its imagined futures; returns the number of episodes written."""
     import torch
@@ -59,10 +55,6 @@ def imagine_dataset(
 
     if batch_frames < 1:
         raise ValueError(f"--batch-frames must be >= 1, got {batch_frames}")
-    if not 0.0 <= static_history_fraction <= 1.0:
-        raise ValueError(f"--static-history-fraction must be in [0, 1], got {static_history_fraction}")
-    if from_current and static_history_fraction:
-        raise ValueError("--from-current already starts every rollout from its frame: drop --static-history-fraction")
     named = f"--world-model {world_model_checkpoint}"
     config, state = read_checkpoint(world_model_checkpoint, named)
     world_model, encoder = load_world_model(config, state, text_encoder, device, named)
@@ -82,7 +74,7 @@ def imagine_dataset(
     features = imagined_features(source.meta.features, rollout, config.savi.num_slots, config.savi.slot_dim)
     settings = {
         "command": "imagine", "world_model": str(world_model_checkpoint), "source": str(source.root),
-        "from_current": from_current, "static_history_fraction": static_history_fraction, "seed": seed,
+        "from_current": from_current,
     }  # fmt: skip
     episodes = source.meta.episodes
     total = source.meta.total_episodes
@@ -92,9 +84,9 @@ def imagine_dataset(
                 start, end = episodes[e]["dataset_from_index"], episodes[e]["dataset_to_index"]
                 samples = [source[i] for i in range(start, end)]
                 slots = torch.stack([s[SLOTS_KEY] for s in samples]).to(device)  # (T, K, D)
-                still = from_current | (np.random.default_rng([seed, e]).random(len(slots)) < static_history_fraction)
-                task = samples[0]["task"]
-                imagined = _imagine_episode(world_model, encoder, slots, task, history, rollout, batch_frames, still)
+                imagined = _imagine_episode(
+                    world_model, encoder, slots, samples[0]["task"], history, rollout, batch_frames, from_current
+                )
                 writer.add_episode("train", frames_with(samples, IMAGINED_SLOTS_KEY, imagined, features))
                 writer.advance(e + 1)
                 progress.update(1)
@@ -102,16 +94,15 @@ def imagine_dataset(
 
 
 def _imagine_episode(
-    world_model, encoder, slots, instruction: str, history: int, rollout: int, batch_frames: int, from_current
+    world_model, encoder, slots, instruction: str, history: int, rollout: int, batch_frames: int, from_current: bool
 ):
-    """(T, K, D) slots of one episode -> (T, rollout, K, D) float32: the rollout from every frame's window, or from
-    the frame alone repeated over the window where `from_current` (a bool, or one per frame) is True."""
+    """(T, K, D) slots of one episode -> (T, rollout, K, D) float32: the rollout from every frame's window (or from
+    the frame alone, repeated over the window)."""
     import torch
 
     frames = torch.arange(len(slots))
-    windows = (frames[:, None] + torch.arange(1 - history, 1)[None]).clamp(min=0)  # (T, history), as LeRobot pads
-    static = torch.as_tensor(from_current, dtype=torch.bool).expand(len(slots))
-    windows = torch.where(static[:, None], frames[:, None], windows)
+    offsets = torch.zeros(history, dtype=torch.long) if from_current else torch.arange(1 - history, 1)
+    windows = (frames[:, None] + offsets[None]).clamp(min=0)  # (T, history), as LeRobot pads
     out = []
     with torch.no_grad():
         for first in range(0, len(slots), batch_frames):
@@ -143,16 +134,6 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         help="Roll out from each frame alone, repeated over the history window: the rollouts a decoder trained "
         "with --policy.action_decoder.rollout_from_current=true reads.",
     )
-    parser.add_argument(
-        "--static-history-fraction",
-        type=float,
-        default=0.0,
-        help="Roll out from the frame alone for this random fraction of the frames, from the window for the rest: "
-        "the rollouts a decoder trained with --policy.action_decoder.static_history_fraction=P reads (default: 0).",
-    )
-    parser.add_argument(
-        "--seed", type=int, default=0, help="Seed of the frames that --static-history-fraction picks (default: 0)."
-    )
     add_output_arguments(parser)
     parser.set_defaults(run=run)
 
@@ -170,7 +151,5 @@ def run(args: argparse.Namespace) -> None:
         resume=args.resume,
         checkpoint_every=args.checkpoint_every,
         from_current=args.from_current,
-        static_history_fraction=args.static_history_fraction,
-        seed=args.seed,
     )
     print(f"Wrote the imagined futures of {written} episodes to {target.root}")

@@ -328,32 +328,19 @@ class SlotWMPolicy(PreTrainedPolicy):
             )
         imagined = stored[:, :num_future]
         if not self._imagined_future_checked:
-            self._check_imagined_future(batch[self.config.slots_key], batch["task"], imagined)
+            with torch.no_grad():
+                history = self._rollout_start(batch[self.config.slots_key])
+                live = self._imagine(history, batch["task"], num_future)
+            error = (live - imagined).abs().max().item()
+            if error > IMAGINED_TOLERANCE * max(1.0, live.abs().max().item()):
+                from_current = " --from-current" if self.config.action_decoder.rollout_from_current else ""
+                raise ValueError(
+                    f"The dataset's {key!r} is not this world model's rollout (largest difference {error:.3g}): "
+                    f"make it with `slotwm-data imagine --world-model {self.config.init_from}{from_current}` "
+                    f"(--from-current exactly when --policy.action_decoder.rollout_from_current=true)"
+                )
             self._imagined_future_checked = True
         return imagined
-
-    def _check_imagined_future(self, history: Tensor, instructions: list[str], imagined: Tensor) -> None:
-        """Refuse stored rollouts that this policy's world model would not give from these windows: each sample's
-        must be the live rollout from its window start (or, with static_history_fraction, from its current frame
-        repeated)."""
-        config = self.config.action_decoder
-        starts = [self._rollout_start(history)]
-        if config.static_history_fraction:
-            starts.append(history[:, -1:].expand_as(history))
-        with torch.no_grad():
-            lives = [self._imagine(start, instructions, config.num_future) for start in starts]
-        errors = torch.stack([(live - imagined).abs().flatten(1).amax(dim=1) for live in lives])  # (starts, B)
-        error = errors.amin(dim=0).max().item()
-        if error > IMAGINED_TOLERANCE * max(1.0, max(live.abs().max().item() for live in lives)):
-            flag = " --from-current" if config.rollout_from_current else ""
-            if config.static_history_fraction:
-                flag = f" --static-history-fraction {config.static_history_fraction}"
-            raise ValueError(
-                f"The dataset's {self.config.imagined_slots_key!r} is not this world model's rollout (largest "
-                f"difference {error:.3g}): make it with `slotwm-data imagine --world-model {self.config.init_from}"
-                f"{flag}` (--from-current exactly when --policy.action_decoder.rollout_from_current=true, "
-                "--static-history-fraction as --policy.action_decoder.static_history_fraction)"
-            )
 
     def _decode_action(self, history: Tensor, instructions: list[str], imagined: Tensor | None = None) -> Tensor:
         """Slots of the last `history` frames (B, T, K, D) -> action (B, action_dim), through the world model (or
@@ -363,11 +350,8 @@ class SlotWMPolicy(PreTrainedPolicy):
         if imagined is not None:
             frames.append(imagined)
         elif config.num_future > 0:
-            start = self._rollout_start(history)
-            if self.training:
-                start = make_histories_static(start, config.static_history_fraction)
             with torch.no_grad():
-                frames.append(self._imagine(start, instructions, config.num_future))
+                frames.append(self._imagine(self._rollout_start(history), instructions, config.num_future))
         text = self._embed(instructions) if config.reads_instruction else None
         return self.action_decoder(torch.cat(frames, dim=1), text)
 

@@ -125,9 +125,6 @@ def test_slot_mask_lets_only_the_action_token_see_everything():
         (dict(instruction_queries=-1), "instruction_queries must be >= 0"),
         (dict(architecture="mlp", slot_identity=True), "mlp' flattens the slots in order"),
         (dict(num_future=0, use_instruction=True, rollout_from_current=True), "num_future=0 reads no rollout"),
-        (dict(num_future=0, use_instruction=True, static_history_fraction=0.5), "num_future=0 reads no rollout"),
-        (dict(static_history_fraction=1.5), r"static_history_fraction must be in \[0, 1\], got 1.5"),
-        (dict(static_history_fraction=0.5, rollout_from_current=True), "every rollout already starts from the current"),
     ],
 )
 def test_bad_config_is_a_clear_error(overrides, message):

@@ -207,23 +207,6 @@ def test_imagine_refuses_a_dataset_without_slots_and_writes_nothing(converted_de
     assert not target.root.exists()
 
 
-@pytest.mark.parametrize(
-    ("flags", "message"),
-    [
-        (dict(static_history_fraction=1.5), r"--static-history-fraction must be in \[0, 1\], got 1.5"),
-        (dict(static_history_fraction=0.5, from_current=True), "--from-current already starts every rollout"),
-    ],
-)
-def test_imagine_refuses_bad_start_flags_before_reading_anything(tmp_path, flags, message):
-    from dataset_tools.imagine import imagine_dataset
-    from dataset_tools.writer import OutputTarget
-
-    target = OutputTarget("local/imagined", tmp_path / "imagined")
-    with pytest.raises(ValueError, match=message):
-        imagine_dataset(str(tmp_path / "no_checkpoint"), "local/demos", str(tmp_path / "no_dataset"), target, **flags)
-    assert not target.root.exists()
-
-
 def test_world_model_stage_on_an_image_dataset_fails_with_a_clear_message(converted_demos, tmp_path, tiny_t5, commands):
     result = commands.run(
         # The dataset is checked before the checkpoint is read: any folder will do as init_from.

@@ -314,54 +314,6 @@ def test_a_decoder_rolling_out_from_the_current_frame_ignores_the_past_and_train
         from_current_decoder(stage_checkpoints, tiny_t5).forward(imagined_batch(window, batch))
 
 
-def still_history_decoder(stage_checkpoints, tiny_t5, fraction):
-    """`fresh_decoder`'s weights, trained on rollouts from a still history for `fraction` of its windows."""
-    root, _, _ = stage_checkpoints
-    config = make_config("action_decoder", tiny_t5, init_from=root / "world_model")
-    config.action_decoder = dataclasses.replace(config.action_decoder, static_history_fraction=fraction)
-    torch.manual_seed(5)
-    return SlotWMPolicy(config)
-
-
-def test_a_decoder_trained_on_still_histories_rolls_out_from_them_in_training_only(stage_checkpoints, tiny_t5):
-    policy = still_history_decoder(stage_checkpoints, tiny_t5, fraction=1.0)
-    batch = slots_batch(HISTORY, batch_size=1)
-    other_past = {**batch, "observation.slots": batch["observation.slots"].clone()}
-    other_past["observation.slots"][:, :-1] += 1.0
-    with torch.no_grad():
-        policy.train()
-        assert torch.equal(policy.forward(batch)[0], policy.forward(other_past)[0])
-        policy.eval()  # at inference it rolls out from the last frames, as the decoder without the option
-        assert not torch.equal(policy.forward(batch)[0], policy.forward(other_past)[0])
-
-
-def test_imagine_with_a_still_history_fraction_stores_rollouts_such_a_decoder_accepts(stage_checkpoints, tiny_t5):
-    from dataset_tools.imagine import _imagine_episode
-
-    policy = still_history_decoder(stage_checkpoints, tiny_t5, fraction=0.5)
-    episode = slots_batch(HISTORY + 2, batch_size=1)["observation.slots"][0]
-    still = np.arange(HISTORY + 2) % 2 == HISTORY % 2  # the second last frame still, the last not
-    args = (policy.world_model, policy.text_encoder, episode, INSTRUCTIONS[0], HISTORY, ROLLOUT, 3)
-    mixed, window, current = (_imagine_episode(*args, from_current=f) for f in (still, False, True))
-    assert np.array_equal(mixed[still], current[still]) and np.array_equal(mixed[~still], window[~still])
-    assert not np.allclose(mixed[-2], window[-2])
-    # The last two frames' training windows (one rolled out from its frame, one from its window) pass the check ...
-    windows = torch.stack([episode[1 + t : HISTORY + 1 + t] for t in range(2)])
-    stored = torch.from_numpy(mixed[-2:])[:, None].expand(-1, HISTORY, -1, -1, -1)
-    batch = {**slots_batch(HISTORY), "observation.slots": windows, "observation.imagined_slots": stored}
-    batch["task"] = [INSTRUCTIONS[0]] * 2
-    with torch.no_grad():
-        assert torch.isfinite(policy.forward(batch)[0])
-    # ... and a decoder trained without the option refuses them.
-    with pytest.raises(ValueError, match=r"not this world model's rollout.*--static-history-fraction as"):
-        fresh_decoder(stage_checkpoints, tiny_t5).forward(batch)
-    # Rollouts of neither start are refused, the message naming the fraction to imagine with.
-    with pytest.raises(ValueError, match=r"imagine --world-model \S+ --static-history-fraction 0.5`"):
-        still_history_decoder(stage_checkpoints, tiny_t5, 0.5).forward(
-            {**batch, "observation.imagined_slots": stored + 0.01}
-        )
-
-
 def test_stored_rollouts_shorter_than_num_future_name_the_flag(stage_checkpoints, tiny_t5):
     policy = fresh_decoder(stage_checkpoints, tiny_t5)
     batch = imagined_batch(policy, slots_batch(HISTORY), steps=ROLLOUT - 1)

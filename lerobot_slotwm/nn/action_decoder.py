@@ -33,9 +33,7 @@ lets the instruction pick slots: N queries made from the sentence embedding atte
 the N read-outs of every frame join the head's input. With the true object locations in place of slots, that
 selection raised behaviour-cloning success from 27 % to 40 % in a CPU experiment. `rollout_from_current=True` has the
 policy roll the world model out from the current slots alone (its history window filled with them), so that the
-future it shows the decoder carries no past motion to copy. `static_history_fraction=P` keeps the last frames at
-inference but has a fraction P of the training rollouts start from the current frame repeated, the history the policy
-has at an episode's start.
+future it shows the decoder carries no past motion to copy.
 
 Choices the paper leaves open, made here: the instruction token is a Linear projection of the
 sentence embedding to the slot size; in "slot" grouping each slot's sequence runs over time, so it
@@ -76,11 +74,6 @@ class ActionDecoderConfig:
     # the paper; with the window, a 10-step decoder acted well only while the history moved. The policy reads this
     # field; the network does not.
     rollout_from_current: bool = False
-    # Training only, not in the paper, off by default: this fraction of the training windows has the world model roll
-    # out from the current frame repeated over its history, as the policy's own history is at an episode's start, and
-    # the rest from the last frames, as at inference. Without it the decoder sees still-history rollouts only in the
-    # episodes' first frames. The policy reads this field; the network does not.
-    static_history_fraction: float = 0.0
     num_layers: int = 2
     num_heads: int = 8
     ff_dim: int = 128
@@ -110,20 +103,10 @@ class ActionDecoderConfig:
                 "ActionDecoderConfig.num_future=0 leaves the decoder no way to know the task: "
                 "set use_instruction=True (the paper's 'current slots + instruction' variant) or instruction_queries"
             )
-        if not 0.0 <= self.static_history_fraction <= 1.0:
+        if self.rollout_from_current and self.num_future == 0:
             raise ValueError(
-                f"ActionDecoderConfig.static_history_fraction must be in [0, 1], got {self.static_history_fraction}"
-            )
-        for name in ("rollout_from_current", "static_history_fraction"):
-            if getattr(self, name) and self.num_future == 0:
-                raise ValueError(
-                    f"ActionDecoderConfig.{name}={getattr(self, name)} says where the world model's rollout starts, "
-                    f"but num_future=0 reads no rollout: set num_future >= 1 or leave {name} off"
-                )
-        if self.static_history_fraction and self.rollout_from_current:
-            raise ValueError(
-                "ActionDecoderConfig.static_history_fraction > 0 with rollout_from_current=True: every rollout already "
-                "starts from the current frame repeated; leave static_history_fraction=0"
+                "ActionDecoderConfig.rollout_from_current=True says where the world model's rollout starts, but "
+                "num_future=0 reads no rollout: set num_future >= 1 or leave rollout_from_current=False"
             )
         if self.architecture == "cross_attention" and not self.use_instruction:
             raise ValueError(
