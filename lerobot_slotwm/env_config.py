@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
+from typing import Literal
 
 import gymnasium as gym
 import numpy as np
@@ -41,6 +42,10 @@ OBJECT_LOCATIONS_FEATURE = f"{OBS_STR}.{OBJECT_LOCATIONS}"
 # on our demos, their config lists the demos' object locations among its inputs, but nothing reads them.
 STANDARD_INPUT_POLICIES = ("act", "diffusion")
 TEXT_ENCODER_FLAG = "--env.text_encoder"
+# The flags' choices as types: lerobot's parser (draccus) then refuses another value with argparse's one-line "invalid
+# choice" error, before any traceback.
+TaskFamily = Literal[FAMILIES]
+BlockSet = Literal[tuple(BLOCK_SETS)]
 
 
 class InstructionState(gym.ObservationWrapper):
@@ -88,8 +93,8 @@ class LanguageTableEnvConfig(EnvConfig):
         given positions. Off by default: the policy then sees what a real robot has.
     """
 
-    task: str | None = "block2block"
-    blocks: str = "4"
+    task: TaskFamily = "block2block"
+    blocks: BlockSet = "4"
     success_threshold: float = 0.05
     fps: int = 10
     episode_length: int = 200

@@ -120,3 +120,18 @@ def test_latency_refuses_a_folder_without_a_policy_and_writes_nothing(tmp_path, 
     assert main(["latency", f"--policy={tmp_path}", f"--out={out}"]) == 1
     assert f"--policy {tmp_path} has no config.json" in capsys.readouterr().err
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "a_choice"),
+    [("--env.task", "block2nowhere", "'block2pole'"), ("--env.blocks", "17", "'4-unseen'")],
+)
+def test_lerobot_eval_refuses_an_unknown_choice_in_one_line(act_checkpoint, tmp_path, commands, flag, value, a_choice):
+    """A wrong --env.task or --env.blocks ends in the parser's one-line error naming the flag and its choices."""
+    command = ["lerobot-eval", f"--policy.path={act_checkpoint}", "--env.type=language_table", f"{flag}={value}"]
+    result = commands.run([*command, f"--output_dir={tmp_path / 'eval'}"])
+    assert result.returncode == 2, result.stderr[-3000:]
+    assert "Traceback" not in result.stderr
+    last_line = result.stderr.strip().splitlines()[-1]
+    assert f"argument {flag}: invalid choice: '{value}' (choose from " in last_line and a_choice in last_line
+    assert not (tmp_path / "eval").exists()
