@@ -160,6 +160,11 @@ def test_given_baseline_steps_train_without_a_probe_or_our_stages(tmp_path):
     # A new machine has no checkpoints of an earlier run: --baseline-steps repeats its plan.
     commands = planned_commands(tmp_path, "--rows", "act", "--baseline-steps", "act=300")
     assert not [line for line in commands if "probe" in line or "train SAVi" in line]
+    # ACT reading the instruction trains on the instruction's demos alone: the plain ones are not collected.
+    (collect,) = [line for line in commands if "slotwm-data collect" in line]
+    assert "--instruction-state" in collect
+    with_ours = planned_commands(tmp_path, "--rows", "act", "no_world_model", "--baseline-steps", "act=300")
+    assert len([line for line in with_ours if "slotwm-data collect" in line]) == 2
     (train,) = [line for line in commands if "7. train ACT" in line]
     assert "--steps=300" in train and "--save_freq=100 " in train
 

@@ -208,9 +208,12 @@ class Experiment:
     # --- the steps ----------------------------------------------------------------------------------------------------
 
     def collect_demos(self) -> None:
-        demos = self.layout.demos
-        command = collect_command(demos, DEMOS_REPO_ID, self.args.demos, self.args.action_noise)
-        self.run("collect", "1. collect demos", demos, command)
+        """The plain demos for our stages and the chance-level rows, the instruction's for the peers that read it:
+        each only where a row asks for it (rows of peers reading the instruction alone skip the plain collection)."""
+        if runs_our_stages(self.args) or any(row not in INSTRUCTED_BASELINE_ROWS for row in self.args.rows):
+            demos = self.layout.demos
+            command = collect_command(demos, DEMOS_REPO_ID, self.args.demos, self.args.action_noise)
+            self.run("collect", "1. collect demos", demos, command)
         if any(row in INSTRUCTED_BASELINE_ROWS for row in self.args.rows):
             demos = self.layout.instruction_demos
             command = collect_command(
@@ -628,16 +631,19 @@ def budget_needs_our_training(args: argparse.Namespace) -> bool:
     return args.baseline_minutes is None and bool(probed)
 
 
+def runs_our_stages(args: argparse.Namespace) -> bool:
+    """Whether SAVi, the world model and a decoder train: for a row of ours, or to time the baselines' budget. The
+    baselines need only the demos: with their budget or steps given and no row of ours, our stages are skipped."""
+    return budget_needs_our_training(args) or not set(args.rows) <= set(BASELINE_ROWS)
+
+
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     experiment = Experiment(args)
     ours = (
         experiment.train_savi, experiment.savi_quality, experiment.extract_slots, experiment.train_world_model,
         experiment.train_action_decoders,
-    )  # fmt: skip
-    # The baselines need only the demos: with their budget or steps given and no row of ours, our stages are skipped.
-    if not budget_needs_our_training(args) and set(args.rows) <= set(BASELINE_ROWS):
-        ours = ()
+    ) if runs_our_stages(args) else ()  # fmt: skip
     steps = (
         experiment.collect_demos, *ours, experiment.train_baselines, experiment.measure_latency, experiment.evaluate,
     )  # fmt: skip
