@@ -42,10 +42,10 @@ OBJECT_LOCATIONS_FEATURE = f"{OBS_STR}.{OBJECT_LOCATIONS}"
 # on our demos, their config lists the demos' object locations among its inputs, but nothing reads them.
 STANDARD_INPUT_POLICIES = ("act", "diffusion")
 TEXT_ENCODER_FLAG = "--env.text_encoder"
-# The flags' choices as types: lerobot's parser (draccus) then refuses another value with argparse's one-line "invalid
-# choice" error, before any traceback.
+# --env.task's choices as a type: lerobot's parser (draccus) then refuses another value with argparse's one-line
+# "invalid choice" error, before any traceback. Not --env.blocks: draccus reads its value "4" as a number first, and
+# a number is none of the choices' strings.
 TaskFamily = Literal[FAMILIES]
-BlockSet = Literal[tuple(BLOCK_SETS)]
 
 
 class InstructionState(gym.ObservationWrapper):
@@ -94,7 +94,7 @@ class LanguageTableEnvConfig(EnvConfig):
     """
 
     task: TaskFamily = "block2block"
-    blocks: BlockSet = "4"
+    blocks: str = "4"
     success_threshold: float = 0.05
     fps: int = 10
     episode_length: int = 200

@@ -29,6 +29,7 @@ def run_lerobot_eval(commands, checkpoint, output_dir, *extra):
         "--policy.device=cpu",
         "--env.type=language_table",
         "--env.task=block2block",
+        "--env.blocks=4",  # a value that YAML reads as a number: it must still reach the config as the string
         f"--env.observation_height={SIZE}",
         f"--env.observation_width={SIZE}",
         "--env.episode_length=4",
@@ -122,16 +123,17 @@ def test_latency_refuses_a_folder_without_a_policy_and_writes_nothing(tmp_path, 
     assert not out.exists()
 
 
-@pytest.mark.parametrize(
-    ("flag", "value", "a_choice"),
-    [("--env.task", "block2nowhere", "'block2pole'"), ("--env.blocks", "17", "'4-unseen'")],
-)
-def test_lerobot_eval_refuses_an_unknown_choice_in_one_line(act_checkpoint, tmp_path, commands, flag, value, a_choice):
-    """A wrong --env.task or --env.blocks ends in the parser's one-line error naming the flag and its choices."""
-    command = ["lerobot-eval", f"--policy.path={act_checkpoint}", "--env.type=language_table", f"{flag}={value}"]
+def test_lerobot_eval_refuses_an_unknown_task_in_one_line(act_checkpoint, tmp_path, commands):
+    """A wrong --env.task ends in the parser's one-line error naming the flag and its choices."""
+    command = [
+        "lerobot-eval",
+        f"--policy.path={act_checkpoint}",
+        "--env.type=language_table",
+        "--env.task=block2nowhere",
+    ]
     result = commands.run([*command, f"--output_dir={tmp_path / 'eval'}"])
     assert result.returncode == 2, result.stderr[-3000:]
     assert "Traceback" not in result.stderr
     last_line = result.stderr.strip().splitlines()[-1]
-    assert f"argument {flag}: invalid choice: '{value}' (choose from " in last_line and a_choice in last_line
+    assert "argument --env.task: invalid choice: 'block2nowhere' (choose from 'block2block', 'block2pole'" in last_line
     assert not (tmp_path / "eval").exists()
